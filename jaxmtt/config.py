@@ -1,0 +1,1105 @@
+"""Static configuration: frozen, hashable dataclasses validated at construction.
+
+Everything here is plain Python (no arrays), so configurations can be ``jax.jit`` static
+arguments and dictionary keys, and every bad value is reported *before* anything is traced or
+compiled. Errors name the field, the value and the allowed range.
+
+Errors are :class:`ConfigError` (a ``ValueError``) carrying the field path inside the object that
+raised them (``owner``, ``path``, ``detail``), so that the TOML loader
+(:mod:`jaxmtt.world.scenario_io`) can re-word them with the key path as written in the file.
+
+The objects, bottom-up: :class:`SensorConfig`, :class:`AgentConfig`, :class:`MapConfig`,
+:class:`RouteConfig`, :class:`TruthConfig`, :class:`SimConfig`, :class:`TrackerConfig`,
+:class:`ConsensusConfig`, :class:`PlannerConfig` and the whole :class:`Scenario`. Sequences are
+stored as tuples and numbers typed ``float`` are stored as Python floats (``20`` becomes
+``20.0``), so equal configurations compare, hash and serialise equally.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import os
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from jaxmtt.world.occlusion import OcclusionMap
+
+PathLike = str | tuple[str | int, ...]
+
+
+# ---------------------------------------------------------------------------------------------
+# Errors and message helpers
+# ---------------------------------------------------------------------------------------------
+
+
+def format_key_path(parts: Sequence[str | int]) -> str:
+    """Render a field path: ``("map", "rects", 2, 0)`` -> ``"map.rects[2][0]"``."""
+    out = ""
+    for p in parts:
+        if isinstance(p, int):
+            out += f"[{p}]"
+        elif p:
+            out += f".{p}" if out else p
+    return out
+
+
+def _as_path(name: PathLike) -> tuple[str | int, ...]:
+    return (name,) if isinstance(name, str) else tuple(name)
+
+
+def show_value(value: Any, limit: int = 120) -> str:
+    """Format a value the way it is written in a TOML file (for error messages).
+
+    Sequences print as ``[a, b]``, strings with double quotes, booleans as ``true``/``false``.
+    Long results are shortened to ``limit`` characters.
+    """
+
+    def fmt(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if v is None:
+            return "(none)"
+        if isinstance(v, str):
+            return json.dumps(v, ensure_ascii=False)
+        if isinstance(v, int | float):
+            return repr(v)
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{k} = {fmt(x)}" for k, x in v.items()) + "}"
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        if isinstance(v, np.ndarray):
+            return fmt(v.tolist())
+        return repr(v)
+
+    s = fmt(value)
+    return s if len(s) <= limit else s[: limit - 3] + "..."
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value.
+
+    The message reads ``"<owner>.<path><detail>"``, e.g. ``"sensor.fov = -1 is out of range:
+    allowed (0.0, inf)"``.
+
+    Attributes:
+        owner: Label of the object that raised (``"sensor"``, ``"tracker"``, ``"map"``, ...;
+            ``""`` for :class:`Scenario`-level checks, whose paths start at the top level).
+        path: Field path inside the owner: names and list indices, e.g. ``("rects", 2)``.
+        detail: The rest of the message, starting right after the field name.
+    """
+
+    def __init__(self, owner: str, path: PathLike, detail: str):
+        self.owner = owner
+        self.path = _as_path(path)
+        self.detail = detail
+        super().__init__(format_key_path((owner, *self.path)) + detail)
+
+    def __reduce__(self):  # keep picklable (worker processes)
+        return (type(self), (self.owner, self.path, self.detail))
+
+
+class ScenarioError(ValueError):
+    """A scenario (file, dictionary or built-in name) cannot be loaded.
+
+    The message names the source, the offending key path as written in the file (e.g.
+    ``agents[1].fov``), its value and what is allowed. Raised by :mod:`jaxmtt.world.scenario_io`
+    and :mod:`jaxmtt.world.scenarios`; the command line prints it as ``error: <message>``.
+    """
+
+
+def _fmt_field(owner: str, name: PathLike) -> str:
+    return format_key_path((owner, *_as_path(name)))
+
+
+def check_number(
+    owner: str,
+    name: PathLike,
+    value: Any,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    integer: bool = False,
+) -> Any:
+    """Raise :class:`ConfigError` unless ``value`` is a finite number within the interval.
+
+    Booleans are not numbers here. Returns ``value`` unchanged.
+    """
+    kind = "an integer" if integer else "a number"
+    ok_type = isinstance(value, int) if integer else isinstance(value, int | float)
+    if isinstance(value, bool) or not ok_type or not math.isfinite(value):
+        raise ConfigError(owner, name, f" must be {kind}, got {show_value(value)}")
+    lo_s = "-inf" if lo is None else repr(lo)
+    hi_s = "inf" if hi is None else repr(hi)
+    left = "(" if lo_open or lo is None else "["
+    right = ")" if hi_open or hi is None else "]"
+    interval = f"{left}{lo_s}, {hi_s}{right}"
+    bad_lo = lo is not None and (value <= lo if lo_open else value < lo)
+    bad_hi = hi is not None and (value >= hi if hi_open else value > hi)
+    if bad_lo or bad_hi:
+        raise ConfigError(owner, name, f" = {value!r} is out of range: allowed {interval}")
+    return value
+
+
+def check_choice(owner: str, name: PathLike, value: Any, choices: tuple[str, ...]) -> None:
+    """Raise :class:`ConfigError` unless ``value`` is one of ``choices``."""
+    if not isinstance(value, str) or value not in choices:
+        allowed = ", ".join(f'"{c}"' for c in choices)
+        raise ConfigError(owner, name, f" = {show_value(value)} is not allowed: choose one of {allowed}")
+
+
+def check_bool(owner: str, name: PathLike, value: Any) -> bool:
+    """Raise :class:`ConfigError` unless ``value`` is ``True`` or ``False``."""
+    if not isinstance(value, bool):
+        raise ConfigError(owner, name, f" must be a boolean (true/false), got {show_value(value)}")
+    return value
+
+
+def check_covariance(
+    owner: str, name: PathLike, value: Any, dim: int
+) -> tuple[tuple[float, ...], ...]:
+    """Validate a ``dim x dim`` symmetric positive-definite matrix given as nested sequences."""
+    path = _as_path(name)
+    shown = show_value(value)
+    if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray):
+        raise ConfigError(owner, path, f" = {shown} must be a {dim}x{dim} matrix (list of lists)")
+    rows = []
+    for i, row in enumerate(value):
+        if isinstance(row, str) or not isinstance(row, Sequence | np.ndarray):
+            raise ConfigError(owner, path, f" = {shown} must be a {dim}x{dim} matrix: row {i} is not a list")
+        rows.append(tuple(float(check_number(owner, (*path, i, j), v)) for j, v in enumerate(row)))
+    if len(rows) != dim or any(len(r) != dim for r in rows):
+        lengths = ", ".join(str(len(r)) for r in rows) or "-"
+        raise ConfigError(
+            owner,
+            path,
+            f" = {shown} must be a square {dim}x{dim} matrix, got {len(rows)} rows of lengths "
+            f"{lengths}",
+        )
+    a = np.array(rows)
+    if not np.allclose(a, a.T, rtol=1e-9, atol=1e-12):
+        raise ConfigError(owner, path, f" = {shown} must be symmetric")
+    if np.min(np.linalg.eigvalsh(a)) <= 0:
+        raise ConfigError(owner, path, f" = {shown} must be positive definite (all eigenvalues > 0)")
+    return tuple(rows)
+
+
+def _seq(owner: str, path: PathLike, value: Any, what: str) -> tuple:
+    if isinstance(value, str | bytes | dict) or not isinstance(value, Sequence | np.ndarray):
+        raise ConfigError(owner, path, f" must be {what}, got {show_value(value)}")
+    return tuple(value)
+
+
+def check_point(owner: str, name: PathLike, value: Any) -> tuple[float, float]:
+    """Validate an ``(x, y)`` pair of finite numbers; return it as a tuple of floats."""
+    path = _as_path(name)
+    seq = _seq(owner, path, value, "a point [x, y]")
+    if len(seq) != 2:
+        raise ConfigError(
+            owner, path, f" = {show_value(value)} must be a point [x, y] (2 numbers), got {len(seq)}"
+        )
+    return tuple(float(check_number(owner, (*path, i), v)) for i, v in enumerate(seq))
+
+
+def check_interval(
+    owner: str, name: PathLike, value: Any, *, strict: bool = True, lo: float | None = None
+) -> tuple[float, float]:
+    """Validate a ``(low, high)`` pair with ``low < high`` (``<=`` unless ``strict``).
+
+    ``lo`` (when given) is an exclusive lower bound on ``low``.
+    """
+    path = _as_path(name)
+    seq = _seq(owner, path, value, "a pair [low, high]")
+    if len(seq) != 2:
+        raise ConfigError(
+            owner, path, f" = {show_value(value)} must be a pair [low, high], got {len(seq)} numbers"
+        )
+    a, b = (float(check_number(owner, (*path, i), v)) for i, v in enumerate(seq))
+    if lo is not None and a <= lo:
+        raise ConfigError(owner, path, f" = {show_value(value)}: low must be > {lo!r}")
+    if (a >= b) if strict else (a > b):
+        rel = "<" if strict else "<="
+        raise ConfigError(owner, path, f" = {show_value(value)}: need low {rel} high")
+    return (a, b)
+
+
+def _float(owner: str, name: PathLike, value: Any, **kw: Any) -> float:
+    return float(check_number(owner, name, value, **kw))
+
+
+def _set(obj: Any, name: str, value: Any) -> None:
+    object.__setattr__(obj, name, value)
+
+
+def _plain(value: Any) -> Any:
+    """Tuples to lists, recursively (for JSON / TOML output)."""
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
+# ---------------------------------------------------------------------------------------------
+# Sensor and tracker (used by the kernels)
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """A camera: square field of view and the paper's range-bearing noise.
+
+    Attributes:
+        fov: Side of the square field of view (m), > 0.
+        alpha: Sensing-quality factor in ``R`` (> 0).
+        r0: Minimal effective range in ``R`` (m), > 0.
+    """
+
+    fov: float = 20.0
+    alpha: float = 0.1
+    r0: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("fov", "alpha", "r0"):
+            _set(self, name, _float("sensor", name, getattr(self, name), lo=0.0, lo_open=True))
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Settings of every agent's tracker (JPDA + M-of-N track management).
+
+    Attributes:
+        p_d: Detection probability assumed by the tracker, in (0, 1].
+        p_g: Gate probability (chi-square gate on the innovation), in (0, 1).
+        clutter_density: False-alarm (and new-target) density assumed by JPDA, per m^2, > 0.
+            The simulation can have no clutter at all; JPDA still needs a density for the
+            hypothesis "this measurement is not from this track".
+        association: ``"exact"`` (dynamic programming over measurement subsets) or ``"lbp"``
+            (loopy belief propagation).
+        lbp_iterations: Iterations of loopy belief propagation, >= 1.
+        confirm_m: Confirmation needs ``confirm_m`` detections ...
+        confirm_n: ... in the last ``confirm_n`` counted scans (2 of 3).
+        delete_m: Deletion after ``delete_m`` misses ...
+        delete_n: ... in the last ``delete_n`` counted scans (5 of 5).
+        max_pos_cov_trace: Delete a track whose position-covariance trace exceeds this (m^2).
+        birth_vel_std: Standard deviation of the unknown velocity of a new track (m/s).
+        birth_cov: Optional explicit 4x4 initial covariance of a new track (overrides the
+            default ``blockdiag(R(z), birth_vel_std^2 I)``).
+        hit_threshold: A track counts a scan as a detection when ``1 - beta_0 >=`` this.
+        max_tracks: Track slots per agent (static capacity ``T``).
+        max_meas: Measurement slots per scan (static capacity ``M``).
+    """
+
+    p_d: float = 0.9
+    p_g: float = 0.999
+    clutter_density: float = 1e-4
+    association: str = "exact"
+    lbp_iterations: int = 20
+    confirm_m: int = 2
+    confirm_n: int = 3
+    delete_m: int = 5
+    delete_n: int = 5
+    max_pos_cov_trace: float = 400.0
+    birth_vel_std: float = 3.0
+    birth_cov: tuple[tuple[float, ...], ...] | None = None
+    hit_threshold: float = 0.5
+    max_tracks: int = 12
+    max_meas: int = 8
+
+    def __post_init__(self) -> None:
+        o = "tracker"
+        _set(self, "p_d", _float(o, "p_d", self.p_d, lo=0.0, hi=1.0, lo_open=True))
+        _set(self, "p_g", _float(o, "p_g", self.p_g, lo=0.0, hi=1.0, lo_open=True, hi_open=True))
+        _set(
+            self,
+            "clutter_density",
+            _float(o, "clutter_density", self.clutter_density, lo=0.0, lo_open=True),
+        )
+        check_choice(o, "association", self.association, ("exact", "lbp"))
+        check_number(o, "lbp_iterations", self.lbp_iterations, lo=1, integer=True)
+        check_number(o, "confirm_n", self.confirm_n, lo=1, hi=64, integer=True)
+        check_number(o, "confirm_m", self.confirm_m, lo=1, hi=self.confirm_n, integer=True)
+        check_number(o, "delete_n", self.delete_n, lo=1, hi=64, integer=True)
+        check_number(o, "delete_m", self.delete_m, lo=1, hi=self.delete_n, integer=True)
+        _set(
+            self,
+            "max_pos_cov_trace",
+            _float(o, "max_pos_cov_trace", self.max_pos_cov_trace, lo=0.0, lo_open=True),
+        )
+        _set(
+            self, "birth_vel_std", _float(o, "birth_vel_std", self.birth_vel_std, lo=0.0, lo_open=True)
+        )
+        if self.birth_cov is not None:
+            _set(self, "birth_cov", check_covariance(o, "birth_cov", self.birth_cov, 4))
+        _set(
+            self,
+            "hit_threshold",
+            _float(o, "hit_threshold", self.hit_threshold, lo=0.0, hi=1.0, lo_open=True),
+        )
+        check_number(o, "max_tracks", self.max_tracks, lo=1, hi=256, integer=True)
+        hi_meas = 16 if self.association == "exact" else 256
+        check_number(o, "max_meas", self.max_meas, lo=1, hi=hi_meas, integer=True)
+
+    @property
+    def window(self) -> int:
+        """Length of the detection-history window, ``max(confirm_n, delete_n)``."""
+        return max(self.confirm_n, self.delete_n)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Fields as a JSON-ready dictionary (tuples become lists)."""
+        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+
+
+# ---------------------------------------------------------------------------------------------
+# Scenario pieces
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """One UAV: start position, camera, speed limit and base-policy parameters.
+
+    Attributes:
+        start: Initial position ``(x, y)`` (m), inside the map.
+        sensor: The agent's camera.
+        v_max: Maximal speed (m/s), > 0.
+        v0: Speed of the base policy (m/s), in ``(0, v_max]``.
+        d0: Base-policy radius (m): the base policy considers the tracks within ``d0``. ``None``
+            means the diagonal of the field of view, ``sensor.fov * sqrt(2)`` (the paper's
+            choice); see :attr:`base_radius`.
+    """
+
+    start: tuple[float, float]
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    v_max: float = 5.0
+    v0: float = 5.0
+    d0: float | None = None
+
+    def __post_init__(self) -> None:
+        o = "agent"
+        _set(self, "start", check_point(o, "start", self.start))
+        if not isinstance(self.sensor, SensorConfig):
+            raise ConfigError(o, "sensor", f" must be a SensorConfig, got {self.sensor!r}")
+        _set(self, "v_max", _float(o, "v_max", self.v_max, lo=0.0, lo_open=True))
+        _set(self, "v0", _float(o, "v0", self.v0, lo=0.0, lo_open=True))
+        if self.v0 > self.v_max:
+            raise ConfigError(
+                o, "v0", f" = {self.v0!r} exceeds v_max = {self.v_max!r}: allowed (0, v_max]"
+            )
+        if self.d0 is not None:
+            _set(self, "d0", _float(o, "d0", self.d0, lo=0.0, lo_open=True))
+
+    @property
+    def base_radius(self) -> float:
+        """The resolved base-policy radius: ``d0``, or the FoV diagonal when ``d0`` is None."""
+        return self.sensor.fov * math.sqrt(2.0) if self.d0 is None else self.d0
+
+    def to_dict(self, *, resolved: bool = False) -> dict[str, Any]:
+        """Flat dictionary as in a ``[[agents]]`` table (``d0`` resolved when ``resolved``)."""
+        return {
+            "start": list(self.start),
+            "fov": self.sensor.fov,
+            "alpha": self.sensor.alpha,
+            "r0": self.sensor.r0,
+            "v_max": self.v_max,
+            "v0": self.v0,
+            "d0": self.base_radius if resolved else self.d0,
+        }
+
+
+def _polygon_area(pts: Sequence[tuple[float, float]]) -> float:
+    s = 0.0
+    for (x0, y0), (x1, y1) in zip(pts, (*pts[1:], pts[0]), strict=True):
+        s += x0 * y1 - x1 * y0
+    return 0.5 * s
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """The area and its occluding regions (vegetation).
+
+    Attributes:
+        x_range: ``(x_min, x_max)`` of the area (m), ``x_min < x_max``.
+        y_range: ``(y_min, y_max)`` of the area (m), ``y_min < y_max``.
+        rects: Occluding rectangles ``(x_min, x_max, y_min, y_max)`` with ``x_min <= x_max`` and
+            ``y_min <= y_max`` (they may reach outside the area).
+        polygons: Occluding simple polygons, each at least 3 ``(x, y)`` vertices, non-zero area.
+    """
+
+    x_range: tuple[float, float] = (-40.0, 100.0)
+    y_range: tuple[float, float] = (-20.0, 80.0)
+    rects: tuple[tuple[float, float, float, float], ...] = ()
+    polygons: tuple[tuple[tuple[float, float], ...], ...] = ()
+
+    def __post_init__(self) -> None:
+        o = "map"
+        _set(self, "x_range", check_interval(o, "x_range", self.x_range))
+        _set(self, "y_range", check_interval(o, "y_range", self.y_range))
+        what = "a list of rectangles [x_min, x_max, y_min, y_max]"
+        rects = []
+        for i, r in enumerate(_seq(o, "rects", self.rects, what)):
+            r_seq = _seq(o, ("rects", i), r, "a rectangle [x_min, x_max, y_min, y_max]")
+            if len(r_seq) != 4:
+                raise ConfigError(
+                    o,
+                    ("rects", i),
+                    f" = {show_value(r)} must have 4 numbers [x_min, x_max, y_min, y_max], "
+                    f"got {len(r_seq)}",
+                )
+            x0, x1, y0, y1 = (float(check_number(o, ("rects", i, j), v)) for j, v in enumerate(r_seq))
+            if x0 > x1 or y0 > y1:
+                raise ConfigError(
+                    o,
+                    ("rects", i),
+                    f" = {show_value(r)}: need x_min <= x_max and y_min <= y_max "
+                    "(order is [x_min, x_max, y_min, y_max])",
+                )
+            rects.append((x0, x1, y0, y1))
+        _set(self, "rects", tuple(rects))
+        polys = []
+        what = "a list of polygons (lists of [x, y] vertices)"
+        for i, p in enumerate(_seq(o, "polygons", self.polygons, what)):
+            p_seq = _seq(o, ("polygons", i), p, "a polygon (a list of [x, y] vertices)")
+            pts = tuple(check_point(o, ("polygons", i, j), v) for j, v in enumerate(p_seq))
+            if len(pts) < 3:
+                raise ConfigError(
+                    o,
+                    ("polygons", i),
+                    f" = {show_value(p)} has {len(pts)} vertices: a polygon needs at least 3",
+                )
+            if abs(_polygon_area(pts)) <= 1e-12:
+                raise ConfigError(
+                    o, ("polygons", i), f" = {show_value(p)} has zero area (collinear vertices)"
+                )
+            polys.append(pts)
+        _set(self, "polygons", tuple(polys))
+
+    def contains(self, point: Sequence[float]) -> bool:
+        """Whether ``point`` lies in the area (boundary included)."""
+        x, y = point
+        return (
+            self.x_range[0] <= x <= self.x_range[1] and self.y_range[0] <= y <= self.y_range[1]
+        )
+
+    def occlusion(self) -> OcclusionMap:
+        """The occluding regions as arrays, :func:`jaxmtt.world.occlusion.make_occlusion`."""
+        from jaxmtt.world.occlusion import make_occlusion  # lazy: keeps config free of JAX
+
+        return make_occlusion(self.rects, self.polygons)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Fields as a JSON-ready dictionary (tuples become lists)."""
+        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class RouteConfig:
+    """A target's route: straight legs ``start -> waypoints... -> end``.
+
+    Attributes:
+        start: First point ``(x, y)`` (m).
+        end: Last point ``(x, y)`` (m).
+        waypoints: Intermediate points, in order. Consecutive points must differ.
+    """
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+    waypoints: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        o = "route"
+        _set(self, "start", check_point(o, "start", self.start))
+        _set(self, "end", check_point(o, "end", self.end))
+        wps = _seq(o, "waypoints", self.waypoints, "a list of points [x, y]")
+        _set(self, "waypoints", tuple(check_point(o, ("waypoints", i), w) for i, w in enumerate(wps)))
+        names: list[PathLike] = ["start", *(("waypoints", i) for i in range(len(wps))), "end"]
+        pts = self.points
+        for k in range(1, len(pts)):
+            if pts[k] == pts[k - 1]:
+                raise ConfigError(
+                    o,
+                    names[k],
+                    f" = {show_value(pts[k])} repeats the previous point: every leg of a route "
+                    "must have a positive length",
+                )
+
+    @property
+    def points(self) -> tuple[tuple[float, float], ...]:
+        """All points in order: ``(start, *waypoints, end)``."""
+        return (self.start, *self.waypoints, self.end)
+
+    @property
+    def length(self) -> float:
+        """Total length of the route (m)."""
+        p = self.points
+        return sum(math.dist(a, b) for a, b in zip(p[:-1], p[1:], strict=True))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Fields as a JSON-ready dictionary (tuples become lists)."""
+        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+
+
+class ReplayData(NamedTuple):
+    """A replayed ground truth read by :func:`read_replay_csv` (rows in file order).
+
+    Attributes:
+        t: Times (s), ``[N]``.
+        target: Target ids, ``[N]`` (integers).
+        xy: Positions, ``[N, 2]`` (m).
+        sha256: SHA-256 hex digest of the file's bytes.
+    """
+
+    t: np.ndarray
+    target: np.ndarray
+    xy: np.ndarray
+    sha256: str
+
+    @property
+    def num_targets(self) -> int:
+        """Number of distinct target ids."""
+        return int(np.unique(self.target).size)
+
+
+REPLAY_COLUMNS = ("t", "target", "x", "y")
+
+
+def read_replay_csv(path: str | os.PathLike) -> ReplayData:
+    """Read a ground-truth CSV with header ``t,target,x,y`` (any column order).
+
+    Args:
+        path: The CSV file.
+
+    Returns:
+        The rows as arrays.
+
+    Raises:
+        ValueError: With a message naming the file and the problem (missing file, wrong columns,
+            a non-numeric cell, a duplicate ``(t, target)`` row, no rows).
+    """
+    name = os.fspath(path)
+    try:
+        with open(name, "rb") as fh:
+            raw = fh.read()
+    except FileNotFoundError:
+        raise ValueError(f"file not found: {name!r}") from None
+    except OSError as exc:
+        raise ValueError(f"cannot read {name!r}: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise ValueError(f"{name!r} is not a UTF-8 text file") from None
+    reader = csv.reader(text.splitlines())
+    header = next(reader, None)
+    if header is None:
+        raise ValueError(f"{name!r} is empty: expected a header t,target,x,y")
+    cols = [c.strip() for c in header]
+    missing = [c for c in REPLAY_COLUMNS if c not in cols]
+    extra = [c for c in cols if c not in REPLAY_COLUMNS]
+    if missing or extra or len(cols) != len(set(cols)):
+        raise ValueError(
+            f"{name!r} has columns {','.join(cols)}: expected exactly the columns t,target,x,y "
+            "(any order)"
+        )
+    idx = {c: cols.index(c) for c in REPLAY_COLUMNS}
+    rows: list[tuple[float, int, float, float]] = []
+    for line_no, row in enumerate(reader, start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) != len(cols):
+            raise ValueError(f"{name!r} line {line_no}: expected {len(cols)} cells, got {len(row)}")
+        vals = {}
+        for c in REPLAY_COLUMNS:
+            cell = row[idx[c]].strip()
+            try:
+                v = float(cell)
+            except ValueError:
+                raise ValueError(
+                    f"{name!r} line {line_no}: column {c!r} = {cell!r} is not a number"
+                ) from None
+            if not math.isfinite(v):
+                raise ValueError(f"{name!r} line {line_no}: column {c!r} = {cell!r} is not finite")
+            vals[c] = v
+        if vals["target"] != int(vals["target"]) or vals["target"] < 0:
+            raise ValueError(
+                f"{name!r} line {line_no}: target = {row[idx['target']].strip()!r} must be an "
+                "integer id >= 0"
+            )
+        if vals["t"] < 0:
+            raise ValueError(f"{name!r} line {line_no}: t = {vals['t']!r} must be >= 0")
+        rows.append((vals["t"], int(vals["target"]), vals["x"], vals["y"]))
+    if not rows:
+        raise ValueError(f"{name!r} has a header but no data rows")
+    t = np.array([r[0] for r in rows])
+    target = np.array([r[1] for r in rows], dtype=np.int64)
+    xy = np.array([(r[2], r[3]) for r in rows])
+    keys = set()
+    for ti, ki in zip(t.tolist(), target.tolist(), strict=True):
+        if (ti, ki) in keys:
+            raise ValueError(f"{name!r}: duplicate row for target {ki} at t = {ti!r}")
+        keys.add((ti, ki))
+    return ReplayData(t=t, target=target, xy=xy, sha256=hashlib.sha256(raw).hexdigest())
+
+
+TRUTH_KINDS = ("route", "levy", "replay")
+
+
+@dataclass(frozen=True)
+class TruthConfig:
+    """How the ground-truth target trajectories are made.
+
+    * ``"route"``: one target per route, walking its legs at a speed drawn from ``speed_range``.
+    * ``"levy"``: ``n_targets`` targets doing a Levy walk: flight lengths Pareto-distributed with
+      tail index ``levy_exponent``, clipped to ``[levy_min_step, levy_max_step]``, heading
+      perturbed by ``N(0, bend^2)`` per flight, speed drawn from ``speed_range``.
+    * ``"replay"``: positions read from ``replay_file`` (CSV ``t,target,x,y``), validated here.
+
+    Attributes:
+        kind: ``"route"``, ``"levy"`` or ``"replay"``.
+        routes: The routes (required, non-empty, for ``"route"``).
+        n_targets: Number of targets. ``"levy"``: required unless routes are given (then it
+            defaults to their number); ``"route"``/``"replay"``: ``None`` or equal to the number
+            of routes / of target ids in the file.
+        speed_range: ``(low, high)`` target speed (m/s), ``0 < low <= high``.
+        levy_exponent: Tail index of the Pareto flight lengths, in (0, 3).
+        levy_min_step: Shortest flight (m), > 0.
+        levy_max_step: Longest flight (m), ``>= levy_min_step``.
+        bend: Standard deviation of the heading change per flight (rad), >= 0.
+        truth_seed: Seed of the truth's random draws, in ``[0, 2^31 - 1]``.
+        per_trial: ``False``: every trial shares one truth (drawn from ``truth_seed``);
+            ``True``: each trial draws its own.
+        replay_file: CSV path for ``"replay"`` (relative paths are resolved against the
+            scenario file's folder by the loader).
+    """
+
+    kind: str = "route"
+    routes: tuple[RouteConfig, ...] = ()
+    n_targets: int | None = None
+    speed_range: tuple[float, float] = (1.0, 3.0)
+    levy_exponent: float = 1.5
+    levy_min_step: float = 2.0
+    levy_max_step: float = 60.0
+    bend: float = 0.35
+    truth_seed: int = 0
+    per_trial: bool = False
+    replay_file: str | None = None
+
+    def __post_init__(self) -> None:
+        o = "truth"
+        check_choice(o, "kind", self.kind, TRUTH_KINDS)
+        routes = _seq(o, "routes", self.routes, "a list of RouteConfig")
+        for i, r in enumerate(routes):
+            if not isinstance(r, RouteConfig):
+                raise ConfigError(o, ("routes", i), f" must be a RouteConfig, got {r!r}")
+        _set(self, "routes", routes)
+        if self.n_targets is not None:
+            check_number(o, "n_targets", self.n_targets, lo=1, hi=4096, integer=True)
+        _set(self, "speed_range", check_interval(o, "speed_range", self.speed_range, strict=False, lo=0.0))
+        _set(
+            self,
+            "levy_exponent",
+            _float(o, "levy_exponent", self.levy_exponent, lo=0.0, hi=3.0, lo_open=True, hi_open=True),
+        )
+        _set(self, "levy_min_step", _float(o, "levy_min_step", self.levy_min_step, lo=0.0, lo_open=True))
+        _set(
+            self, "levy_max_step", _float(o, "levy_max_step", self.levy_max_step, lo=self.levy_min_step)
+        )
+        _set(self, "bend", _float(o, "bend", self.bend, lo=0.0))
+        check_number(o, "truth_seed", self.truth_seed, lo=0, hi=2**31 - 1, integer=True)
+        check_bool(o, "per_trial", self.per_trial)
+        if self.replay_file is not None:
+            if isinstance(self.replay_file, os.PathLike):
+                _set(self, "replay_file", os.fspath(self.replay_file))
+            if not isinstance(self.replay_file, str) or not self.replay_file:
+                raise ConfigError(
+                    o, "replay_file", f" must be a file path, got {show_value(self.replay_file)}"
+                )
+        replay = None
+        if self.kind == "route":
+            if not routes:
+                raise ConfigError(
+                    o, "routes", " is empty: truth.kind = \"route\" needs at least one route"
+                )
+            if self.n_targets is not None and self.n_targets != len(routes):
+                raise ConfigError(
+                    o,
+                    "n_targets",
+                    f" = {self.n_targets} differs from the number of routes ({len(routes)}): "
+                    "for kind \"route\" leave it out or make it equal",
+                )
+        elif self.kind == "levy":
+            if self.n_targets is None and not routes:
+                raise ConfigError(
+                    o, "n_targets", " is required for truth.kind = \"levy\" (an integer >= 1)"
+                )
+        else:
+            if self.replay_file is None:
+                raise ConfigError(
+                    o, "replay_file", " is required for truth.kind = \"replay\" (a CSV t,target,x,y)"
+                )
+            try:
+                replay = read_replay_csv(self.replay_file)
+            except ValueError as exc:
+                raise ConfigError(o, "replay_file", f" = {show_value(self.replay_file)}: {exc}") from None
+            if self.n_targets is not None and self.n_targets != replay.num_targets:
+                raise ConfigError(
+                    o,
+                    "n_targets",
+                    f" = {self.n_targets} differs from the {replay.num_targets} target ids in "
+                    f"{self.replay_file!r}",
+                )
+        _set(self, "_replay", replay)
+
+    @property
+    def num_targets(self) -> int:
+        """The resolved number of targets."""
+        if self.kind == "route":
+            return len(self.routes)
+        if self.kind == "levy":
+            return self.n_targets if self.n_targets is not None else len(self.routes)
+        return self.replay_data().num_targets
+
+    def replay_data(self) -> ReplayData:
+        """The replayed truth (as read and validated at construction); kind ``"replay"`` only."""
+        if self.kind != "replay":
+            raise ValueError(f'truth.kind = "{self.kind}" has no replay data')
+        return self._replay  # type: ignore[attr-defined]
+
+    def to_dict(self, *, resolved: bool = False) -> dict[str, Any]:
+        """Fields as a JSON-ready dictionary.
+
+        With ``resolved``, ``n_targets`` is the resolved count and, for ``"replay"``, the file's
+        SHA-256 is added as ``replay_sha256``.
+        """
+        d: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            d[f.name] = [r.to_dict() for r in v] if f.name == "routes" else _plain(v)
+        if resolved:
+            d["n_targets"] = self.num_targets
+            if self.kind == "replay":
+                d["replay_sha256"] = self.replay_data().sha256
+        return d
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The simulated world's timing and sensing.
+
+    Attributes:
+        dt: Sensing step (s), > 0 (0.2 s = the paper's 5 Hz).
+        steps_per_epoch: Sensing steps per control epoch, >= 1 (5: control at 1 Hz).
+        epochs: Control epochs per trial, >= 1.
+        p_d: Simulated detection probability, in (0, 1].
+        noise_scale: The simulated measurement noise covariance is ``noise_scale * R``, > 0.
+        clutter_rate: False alarms per m^2 of field of view per scan, >= 0.
+    """
+
+    dt: float = 0.2
+    steps_per_epoch: int = 5
+    epochs: int = 40
+    p_d: float = 0.9
+    noise_scale: float = 1.0
+    clutter_rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        o = "sim"
+        _set(self, "dt", _float(o, "dt", self.dt, lo=0.0, lo_open=True))
+        check_number(o, "steps_per_epoch", self.steps_per_epoch, lo=1, hi=10_000, integer=True)
+        check_number(o, "epochs", self.epochs, lo=1, hi=1_000_000, integer=True)
+        _set(self, "p_d", _float(o, "p_d", self.p_d, lo=0.0, hi=1.0, lo_open=True))
+        _set(self, "noise_scale", _float(o, "noise_scale", self.noise_scale, lo=0.0, lo_open=True))
+        _set(self, "clutter_rate", _float(o, "clutter_rate", self.clutter_rate, lo=0.0))
+
+    @property
+    def period(self) -> float:
+        """Control period ``dt * steps_per_epoch`` (s)."""
+        return self.dt * self.steps_per_epoch
+
+    @property
+    def n_steps(self) -> int:
+        """Sensing steps per trial, ``epochs * steps_per_epoch``."""
+        return self.epochs * self.steps_per_epoch
+
+    def to_dict(self) -> dict[str, Any]:
+        """Fields as a JSON-ready dictionary."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+CONSENSUS_WEIGHTS = ("paper", "metropolis")
+
+
+@dataclass(frozen=True)
+class ConsensusConfig:
+    """Consensus (KLA information averaging) between agents in communication range.
+
+    Attributes:
+        comm_range: Communication range d_c (m), >= 0.
+        iterations: Consensus iterations L per sensing step, in [0, 1000] (0 = no consensus).
+        weights: ``"paper"`` (``1 / (1 + d(i))``) or ``"metropolis"``.
+        gate_prob: Gate probability of the track-to-track association, in (0, 1).
+    """
+
+    comm_range: float = 200.0
+    iterations: int = 5
+    weights: str = "paper"
+    gate_prob: float = 0.999
+
+    def __post_init__(self) -> None:
+        o = "consensus"
+        _set(self, "comm_range", _float(o, "comm_range", self.comm_range, lo=0.0))
+        check_number(o, "iterations", self.iterations, lo=0, hi=1000, integer=True)
+        check_choice(o, "weights", self.weights, CONSENSUS_WEIGHTS)
+        _set(
+            self,
+            "gate_prob",
+            _float(o, "gate_prob", self.gate_prob, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Fields as a JSON-ready dictionary."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Rollout planner settings (the planner itself lives in :mod:`jaxmtt.planning`).
+
+    Attributes:
+        horizon: Rollout horizon N (epochs), in [1, 100].
+        samples: Monte Carlo belief samples per Q-value, in [1, 100000].
+        reward: ``"info_trace"`` (trace of the information matrices) or ``"pos_cov_trace"``
+            (minus the trace of the position covariances).
+        fidelity: ``"information"`` (information-filter imagination) or ``"tracker"`` (the full
+            tracker step inside the rollout).
+        population: Differential Evolution population per agent, >= 4.
+        generations: DE generations, >= 1.
+        de_f: DE differential weight F, in (0, 2].
+        de_cr: DE crossover probability CR, in [0, 1].
+        strategy: ``"rand1bin"`` or ``"best1bin"``.
+        all_at_once_population_per_dim: Population of the joint (all-agents-at-once) problem per
+            decision dimension (2 per agent), >= 2; ``None``: use ``population``.
+        base_policy_sign: ``"toward"`` (fly toward the chosen track, our default) or ``"paper"``
+            (the paper's printed equation, which points away from it).
+    """
+
+    horizon: int = 5
+    samples: int = 50
+    reward: str = "info_trace"
+    fidelity: str = "information"
+    population: int = 32
+    generations: int = 20
+    de_f: float = 0.8
+    de_cr: float = 0.9
+    strategy: str = "rand1bin"
+    all_at_once_population_per_dim: int | None = None
+    base_policy_sign: str = "toward"
+
+    def __post_init__(self) -> None:
+        o = "planner"
+        check_number(o, "horizon", self.horizon, lo=1, hi=100, integer=True)
+        check_number(o, "samples", self.samples, lo=1, hi=100_000, integer=True)
+        check_choice(o, "reward", self.reward, ("info_trace", "pos_cov_trace"))
+        check_choice(o, "fidelity", self.fidelity, ("information", "tracker"))
+        check_number(o, "population", self.population, lo=4, hi=100_000, integer=True)
+        check_number(o, "generations", self.generations, lo=1, hi=100_000, integer=True)
+        _set(self, "de_f", _float(o, "de_f", self.de_f, lo=0.0, hi=2.0, lo_open=True))
+        _set(self, "de_cr", _float(o, "de_cr", self.de_cr, lo=0.0, hi=1.0))
+        check_choice(o, "strategy", self.strategy, ("rand1bin", "best1bin"))
+        if self.all_at_once_population_per_dim is not None:
+            check_number(
+                o,
+                "all_at_once_population_per_dim",
+                self.all_at_once_population_per_dim,
+                lo=2,
+                hi=100_000,
+                integer=True,
+            )
+        check_choice(o, "base_policy_sign", self.base_policy_sign, ("toward", "paper"))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Fields as a JSON-ready dictionary."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\Z")
+
+
+def _poisson_margin(lam: float) -> int:
+    """Clutter measurements to budget per scan: ``ceil(lam + 3 sqrt(lam))``."""
+    return math.ceil(lam + 3.0 * math.sqrt(lam)) if lam > 0 else 0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete, validated experiment configuration.
+
+    Cross-field checks (errors name top-level key paths such as ``agents[1].start``): agent
+    starts, route points and replayed positions lie inside the map; ``tracker.max_meas`` holds
+    every target's detection plus a clutter budget of ``ceil(lam + 3 sqrt(lam))`` with
+    ``lam = sim.clutter_rate * fov^2`` for the widest camera; ``tracker.max_tracks`` is at
+    least the number of targets.
+
+    Attributes:
+        name: Identifier (letters, digits, ``.``, ``_``, ``-``; starts with a letter or digit).
+        map: The area and its occlusion.
+        agents: The UAVs (non-empty).
+        truth: Ground-truth generation.
+        sim: Timing and simulated sensing.
+        tracker: Every agent's tracker.
+        consensus: Information consensus.
+        planner: Rollout planner.
+        target_sigma_a: Acceleration noise of the trackers' NCV motion model (m/s^2), > 0.
+    """
+
+    name: str
+    map: MapConfig
+    agents: tuple[AgentConfig, ...]
+    truth: TruthConfig
+    sim: SimConfig
+    tracker: TrackerConfig
+    consensus: ConsensusConfig
+    planner: PlannerConfig
+    target_sigma_a: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
+            raise ConfigError(
+                "",
+                "name",
+                f" = {show_value(self.name)} is not allowed: use letters, digits, '.', '_' and '-' "
+                "(starting with a letter or digit)",
+            )
+        for key, cls in (
+            ("map", MapConfig),
+            ("truth", TruthConfig),
+            ("sim", SimConfig),
+            ("tracker", TrackerConfig),
+            ("consensus", ConsensusConfig),
+            ("planner", PlannerConfig),
+        ):
+            if not isinstance(getattr(self, key), cls):
+                raise ConfigError("", key, f" must be a {cls.__name__}, got {getattr(self, key)!r}")
+        agents = _seq("", "agents", self.agents, "a list of AgentConfig")
+        if not agents:
+            raise ConfigError(
+                "", "agents", " is empty: a scenario needs at least one agent ([[agents]] table)"
+            )
+        for i, a in enumerate(agents):
+            if not isinstance(a, AgentConfig):
+                raise ConfigError("", ("agents", i), f" must be an AgentConfig, got {a!r}")
+        _set(self, "agents", agents)
+        _set(
+            self,
+            "target_sigma_a",
+            _float("", "target_sigma_a", self.target_sigma_a, lo=0.0, lo_open=True),
+        )
+        m = self.map
+        where = (
+            f"is outside the map: allowed x in [{m.x_range[0]!r}, {m.x_range[1]!r}] (map.x_range), "
+            f"y in [{m.y_range[0]!r}, {m.y_range[1]!r}] (map.y_range)"
+        )
+        for i, a in enumerate(agents):
+            if not m.contains(a.start):
+                raise ConfigError("", ("agents", i, "start"), f" = {show_value(a.start)} {where}")
+        if self.truth.kind == "route":
+            for i, r in enumerate(self.truth.routes):
+                names: list[PathLike] = [
+                    "start",
+                    *(("waypoints", j) for j in range(len(r.waypoints))),
+                    "end",
+                ]
+                for nm, pt in zip(names, r.points, strict=True):
+                    if not m.contains(pt):
+                        path = ("truth", "routes", i, *_as_path(nm))
+                        raise ConfigError("", path, f" = {show_value(pt)} {where}")
+        elif self.truth.kind == "replay":
+            rep = self.truth.replay_data()
+            inside = (
+                (rep.xy[:, 0] >= m.x_range[0])
+                & (rep.xy[:, 0] <= m.x_range[1])
+                & (rep.xy[:, 1] >= m.y_range[0])
+                & (rep.xy[:, 1] <= m.y_range[1])
+            )
+            if not np.all(inside):
+                k = int(np.argmin(inside))
+                raise ConfigError(
+                    "",
+                    ("truth", "replay_file"),
+                    f" = {show_value(self.truth.replay_file)}: data row {k + 1} (target "
+                    f"{int(rep.target[k])}, t = {float(rep.t[k])!r}) at "
+                    f"{show_value(rep.xy[k].tolist())} {where}",
+                )
+        n = self.truth.num_targets
+        tr = self.tracker
+        lam = self.sim.clutter_rate * max(a.sensor.fov for a in agents) ** 2
+        need = n + _poisson_margin(lam)
+        if tr.max_meas < need:
+            why = (
+                f"the scenario has {n} targets and no clutter (sim.clutter_rate = 0)"
+                if lam == 0
+                else f"the scenario has {n} targets plus about {lam:.3g} clutter points per scan "
+                f"(budget {need - n} = ceil(lam + 3 sqrt(lam)))"
+            )
+            raise ConfigError(
+                "",
+                ("tracker", "max_meas"),
+                f" = {tr.max_meas} is too small: {why}; allowed >= {need}",
+            )
+        if tr.max_tracks < n:
+            raise ConfigError(
+                "",
+                ("tracker", "max_tracks"),
+                f" = {tr.max_tracks} is too small: the scenario has {n} targets; allowed >= {n}",
+            )
+
+    @property
+    def n_agents(self) -> int:
+        """Number of agents."""
+        return len(self.agents)
+
+    @property
+    def num_targets(self) -> int:
+        """Resolved number of targets (:attr:`TruthConfig.num_targets`)."""
+        return self.truth.num_targets
+
+    def to_dict(self, *, resolved: bool = True) -> dict[str, Any]:
+        """The configuration as a JSON-ready dictionary, laid out like the TOML file.
+
+        Args:
+            resolved: Replace ``None`` defaults by the values they resolve to (``agents[].d0``
+                = base radius, ``truth.n_targets``) and add ``truth.replay_sha256`` for replayed
+                truth. ``False`` gives the raw fields (``None`` kept), which
+                :func:`jaxmtt.world.scenario_io.scenario_from_dict` reads back to an equal
+                Scenario.
+        """
+        return {
+            "name": self.name,
+            "target_sigma_a": self.target_sigma_a,
+            "map": self.map.to_dict(),
+            "agents": [a.to_dict(resolved=resolved) for a in self.agents],
+            "truth": self.truth.to_dict(resolved=resolved),
+            "sim": self.sim.to_dict(),
+            "tracker": self.tracker.to_dict(),
+            "consensus": self.consensus.to_dict(),
+            "planner": self.planner.to_dict(),
+        }
+
+    def config_hash(self) -> str:
+        """Stable SHA-256 hex digest of the canonical JSON of :meth:`to_dict` (resolved).
+
+        Canonical: sorted keys, no whitespace, floats as Python's shortest round-trip repr.
+        Configurations that resolve to the same values hash equally (``d0`` omitted or given as
+        the FoV diagonal). A replay file enters by content (its SHA-256), not by path.
+        """
+        d = self.to_dict(resolved=True)
+        if self.truth.kind == "replay":
+            d["truth"].pop("replay_file")
+        text = json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()
