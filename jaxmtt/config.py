@@ -32,7 +32,7 @@ import numpy as np
 if TYPE_CHECKING:
     from jaxmtt.world.occlusion import OcclusionMap
 
-PathLike = str | tuple[str | int, ...]
+FieldPath = str | tuple[str | int, ...]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -51,7 +51,7 @@ def format_key_path(parts: Sequence[str | int]) -> str:
     return out
 
 
-def _as_path(name: PathLike) -> tuple[str | int, ...]:
+def _as_path(name: FieldPath) -> tuple[str | int, ...]:
     return (name,) if isinstance(name, str) else tuple(name)
 
 
@@ -96,7 +96,7 @@ class ConfigError(ValueError):
         detail: The rest of the message, starting right after the field name.
     """
 
-    def __init__(self, owner: str, path: PathLike, detail: str):
+    def __init__(self, owner: str, path: FieldPath, detail: str):
         self.owner = owner
         self.path = _as_path(path)
         self.detail = detail
@@ -115,13 +115,13 @@ class ScenarioError(ValueError):
     """
 
 
-def _fmt_field(owner: str, name: PathLike) -> str:
+def _fmt_field(owner: str, name: FieldPath) -> str:
     return format_key_path((owner, *_as_path(name)))
 
 
 def check_number(
     owner: str,
-    name: PathLike,
+    name: FieldPath,
     value: Any,
     *,
     lo: float | None = None,
@@ -150,14 +150,16 @@ def check_number(
     return value
 
 
-def check_choice(owner: str, name: PathLike, value: Any, choices: tuple[str, ...]) -> None:
+def check_choice(owner: str, name: FieldPath, value: Any, choices: tuple[str, ...]) -> None:
     """Raise :class:`ConfigError` unless ``value`` is one of ``choices``."""
     if not isinstance(value, str) or value not in choices:
         allowed = ", ".join(f'"{c}"' for c in choices)
-        raise ConfigError(owner, name, f" = {show_value(value)} is not allowed: choose one of {allowed}")
+        raise ConfigError(
+            owner, name, f" = {show_value(value)} is not allowed: choose one of {allowed}"
+        )
 
 
-def check_bool(owner: str, name: PathLike, value: Any) -> bool:
+def check_bool(owner: str, name: FieldPath, value: Any) -> bool:
     """Raise :class:`ConfigError` unless ``value`` is ``True`` or ``False``."""
     if not isinstance(value, bool):
         raise ConfigError(owner, name, f" must be a boolean (true/false), got {show_value(value)}")
@@ -165,7 +167,7 @@ def check_bool(owner: str, name: PathLike, value: Any) -> bool:
 
 
 def check_covariance(
-    owner: str, name: PathLike, value: Any, dim: int
+    owner: str, name: FieldPath, value: Any, dim: int
 ) -> tuple[tuple[float, ...], ...]:
     """Validate a ``dim x dim`` symmetric positive-definite matrix given as nested sequences."""
     path = _as_path(name)
@@ -175,7 +177,9 @@ def check_covariance(
     rows = []
     for i, row in enumerate(value):
         if isinstance(row, str) or not isinstance(row, Sequence | np.ndarray):
-            raise ConfigError(owner, path, f" = {shown} must be a {dim}x{dim} matrix: row {i} is not a list")
+            raise ConfigError(
+                owner, path, f" = {shown} must be a {dim}x{dim} matrix: row {i} is not a list"
+            )
         rows.append(tuple(float(check_number(owner, (*path, i, j), v)) for j, v in enumerate(row)))
     if len(rows) != dim or any(len(r) != dim for r in rows):
         lengths = ", ".join(str(len(r)) for r in rows) or "-"
@@ -189,29 +193,33 @@ def check_covariance(
     if not np.allclose(a, a.T, rtol=1e-9, atol=1e-12):
         raise ConfigError(owner, path, f" = {shown} must be symmetric")
     if np.min(np.linalg.eigvalsh(a)) <= 0:
-        raise ConfigError(owner, path, f" = {shown} must be positive definite (all eigenvalues > 0)")
+        raise ConfigError(
+            owner, path, f" = {shown} must be positive definite (all eigenvalues > 0)"
+        )
     return tuple(rows)
 
 
-def _seq(owner: str, path: PathLike, value: Any, what: str) -> tuple:
+def _seq(owner: str, path: FieldPath, value: Any, what: str) -> tuple:
     if isinstance(value, str | bytes | dict) or not isinstance(value, Sequence | np.ndarray):
         raise ConfigError(owner, path, f" must be {what}, got {show_value(value)}")
     return tuple(value)
 
 
-def check_point(owner: str, name: PathLike, value: Any) -> tuple[float, float]:
+def check_point(owner: str, name: FieldPath, value: Any) -> tuple[float, float]:
     """Validate an ``(x, y)`` pair of finite numbers; return it as a tuple of floats."""
     path = _as_path(name)
     seq = _seq(owner, path, value, "a point [x, y]")
     if len(seq) != 2:
         raise ConfigError(
-            owner, path, f" = {show_value(value)} must be a point [x, y] (2 numbers), got {len(seq)}"
+            owner,
+            path,
+            f" = {show_value(value)} must be a point [x, y] (2 numbers), got {len(seq)}",
         )
     return tuple(float(check_number(owner, (*path, i), v)) for i, v in enumerate(seq))
 
 
 def check_interval(
-    owner: str, name: PathLike, value: Any, *, strict: bool = True, lo: float | None = None
+    owner: str, name: FieldPath, value: Any, *, strict: bool = True, lo: float | None = None
 ) -> tuple[float, float]:
     """Validate a ``(low, high)`` pair with ``low < high`` (``<=`` unless ``strict``).
 
@@ -221,7 +229,9 @@ def check_interval(
     seq = _seq(owner, path, value, "a pair [low, high]")
     if len(seq) != 2:
         raise ConfigError(
-            owner, path, f" = {show_value(value)} must be a pair [low, high], got {len(seq)} numbers"
+            owner,
+            path,
+            f" = {show_value(value)} must be a pair [low, high], got {len(seq)} numbers",
         )
     a, b = (float(check_number(owner, (*path, i), v)) for i, v in enumerate(seq))
     if lo is not None and a <= lo:
@@ -232,7 +242,7 @@ def check_interval(
     return (a, b)
 
 
-def _float(owner: str, name: PathLike, value: Any, **kw: Any) -> float:
+def _float(owner: str, name: FieldPath, value: Any, **kw: Any) -> float:
     return float(check_number(owner, name, value, **kw))
 
 
@@ -324,17 +334,25 @@ class TrackerConfig:
         )
         check_choice(o, "association", self.association, ("exact", "lbp"))
         check_number(o, "lbp_iterations", self.lbp_iterations, lo=1, integer=True)
-        check_number(o, "confirm_n", self.confirm_n, lo=1, hi=64, integer=True)
-        check_number(o, "confirm_m", self.confirm_m, lo=1, hi=self.confirm_n, integer=True)
-        check_number(o, "delete_n", self.delete_n, lo=1, hi=64, integer=True)
-        check_number(o, "delete_m", self.delete_m, lo=1, hi=self.delete_n, integer=True)
+        for m, n in (("confirm_m", "confirm_n"), ("delete_m", "delete_n")):
+            check_number(o, n, getattr(self, n), lo=1, hi=64, integer=True)
+            check_number(o, m, getattr(self, m), lo=1, hi=64, integer=True)
+            if getattr(self, m) > getattr(self, n):
+                raise ConfigError(
+                    o,
+                    m,
+                    f" = {getattr(self, m)} exceeds {n} = {getattr(self, n)}: allowed "
+                    f"[1, {n}] ({m} of the last {n} scans)",
+                )
         _set(
             self,
             "max_pos_cov_trace",
             _float(o, "max_pos_cov_trace", self.max_pos_cov_trace, lo=0.0, lo_open=True),
         )
         _set(
-            self, "birth_vel_std", _float(o, "birth_vel_std", self.birth_vel_std, lo=0.0, lo_open=True)
+            self,
+            "birth_vel_std",
+            _float(o, "birth_vel_std", self.birth_vel_std, lo=0.0, lo_open=True),
         )
         if self.birth_cov is not None:
             _set(self, "birth_cov", check_covariance(o, "birth_cov", self.birth_cov, 4))
@@ -453,7 +471,9 @@ class MapConfig:
                     f" = {show_value(r)} must have 4 numbers [x_min, x_max, y_min, y_max], "
                     f"got {len(r_seq)}",
                 )
-            x0, x1, y0, y1 = (float(check_number(o, ("rects", i, j), v)) for j, v in enumerate(r_seq))
+            x0, x1, y0, y1 = (
+                float(check_number(o, ("rects", i, j), v)) for j, v in enumerate(r_seq)
+            )
             if x0 > x1 or y0 > y1:
                 raise ConfigError(
                     o,
@@ -484,9 +504,7 @@ class MapConfig:
     def contains(self, point: Sequence[float]) -> bool:
         """Whether ``point`` lies in the area (boundary included)."""
         x, y = point
-        return (
-            self.x_range[0] <= x <= self.x_range[1] and self.y_range[0] <= y <= self.y_range[1]
-        )
+        return self.x_range[0] <= x <= self.x_range[1] and self.y_range[0] <= y <= self.y_range[1]
 
     def occlusion(self) -> OcclusionMap:
         """The occluding regions as arrays, :func:`jaxmtt.world.occlusion.make_occlusion`."""
@@ -518,8 +536,10 @@ class RouteConfig:
         _set(self, "start", check_point(o, "start", self.start))
         _set(self, "end", check_point(o, "end", self.end))
         wps = _seq(o, "waypoints", self.waypoints, "a list of points [x, y]")
-        _set(self, "waypoints", tuple(check_point(o, ("waypoints", i), w) for i, w in enumerate(wps)))
-        names: list[PathLike] = ["start", *(("waypoints", i) for i in range(len(wps))), "end"]
+        _set(
+            self, "waypoints", tuple(check_point(o, ("waypoints", i), w) for i, w in enumerate(wps))
+        )
+        names: list[FieldPath] = ["start", *(("waypoints", i) for i in range(len(wps))), "end"]
         pts = self.points
         for k in range(1, len(pts)):
             if pts[k] == pts[k - 1]:
@@ -547,7 +567,7 @@ class RouteConfig:
 
 
 class ReplayData(NamedTuple):
-    """A replayed ground truth read by :func:`read_replay_csv` (rows in file order).
+    """A replayed ground truth read by :func:`read_replay_data` (rows in file order).
 
     Attributes:
         t: Times (s), ``[N]``.
@@ -570,8 +590,13 @@ class ReplayData(NamedTuple):
 REPLAY_COLUMNS = ("t", "target", "x", "y")
 
 
-def read_replay_csv(path: str | os.PathLike) -> ReplayData:
-    """Read a ground-truth CSV with header ``t,target,x,y`` (any column order).
+def read_replay_data(path: str | os.PathLike) -> ReplayData:
+    """Read and check a ground-truth CSV with header ``t,target,x,y`` (any order).
+
+    The same rules as :func:`jaxmtt.world.truth.read_replay_csv` (which builds the trajectories),
+    plus ``t >= 0`` and ids ``>= 0``; plain numpy, so that loading a scenario needs no JAX.
+    Other columns are ignored; blank lines are skipped; each target needs >= 2 rows with
+    distinct times.
 
     Args:
         path: The CSV file.
@@ -580,70 +605,79 @@ def read_replay_csv(path: str | os.PathLike) -> ReplayData:
         The rows as arrays.
 
     Raises:
-        ValueError: With a message naming the file and the problem (missing file, wrong columns,
-            a non-numeric cell, a duplicate ``(t, target)`` row, no rows).
+        ValueError: With a message naming the file and the problem (missing file, missing
+            columns, a missing or non-numeric cell, a duplicate ``(t, target)`` row, a target with
+            a single row, no rows).
     """
     name = os.fspath(path)
+    try:
+        return _parse_replay(name)
+    except ValueError as exc:
+        raise ValueError(f"{name}: {exc}") from None
+
+
+def _parse_replay(name: str) -> ReplayData:
     try:
         with open(name, "rb") as fh:
             raw = fh.read()
     except FileNotFoundError:
-        raise ValueError(f"file not found: {name!r}") from None
+        raise ValueError("file not found") from None
     except OSError as exc:
-        raise ValueError(f"cannot read {name!r}: {exc.strerror or exc}") from None
+        raise ValueError(f"cannot read the file: {exc.strerror or exc}") from None
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
-        raise ValueError(f"{name!r} is not a UTF-8 text file") from None
+        raise ValueError("not a UTF-8 text file") from None
     reader = csv.reader(text.splitlines())
     header = next(reader, None)
     if header is None:
-        raise ValueError(f"{name!r} is empty: expected a header t,target,x,y")
+        raise ValueError("the file is empty: expected a header t,target,x,y")
     cols = [c.strip() for c in header]
     missing = [c for c in REPLAY_COLUMNS if c not in cols]
-    extra = [c for c in cols if c not in REPLAY_COLUMNS]
-    if missing or extra or len(cols) != len(set(cols)):
+    dup = sorted({c for c in cols if c in REPLAY_COLUMNS and cols.count(c) > 1})
+    if missing or dup:
+        what = f"missing {', '.join(missing)}" if missing else f"repeated {', '.join(dup)}"
         raise ValueError(
-            f"{name!r} has columns {','.join(cols)}: expected exactly the columns t,target,x,y "
-            "(any order)"
+            f"the header has columns {','.join(cols)} ({what}): expected the columns "
+            "t,target,x,y in any order (other columns are ignored)"
         )
     idx = {c: cols.index(c) for c in REPLAY_COLUMNS}
     rows: list[tuple[float, int, float, float]] = []
     for line_no, row in enumerate(reader, start=2):
         if not row or all(not c.strip() for c in row):
             continue
-        if len(row) != len(cols):
-            raise ValueError(f"{name!r} line {line_no}: expected {len(cols)} cells, got {len(row)}")
         vals = {}
         for c in REPLAY_COLUMNS:
-            cell = row[idx[c]].strip()
+            cell = row[idx[c]].strip() if idx[c] < len(row) else ""
+            if not cell:
+                raise ValueError(f"line {line_no}: missing value in column {c}")
             try:
                 v = float(cell)
             except ValueError:
-                raise ValueError(
-                    f"{name!r} line {line_no}: column {c!r} = {cell!r} is not a number"
-                ) from None
+                raise ValueError(f"line {line_no}: column {c} = {cell!r} is not a number") from None
             if not math.isfinite(v):
-                raise ValueError(f"{name!r} line {line_no}: column {c!r} = {cell!r} is not finite")
+                raise ValueError(f"line {line_no}: column {c} = {cell!r} is not finite")
             vals[c] = v
         if vals["target"] != int(vals["target"]) or vals["target"] < 0:
-            raise ValueError(
-                f"{name!r} line {line_no}: target = {row[idx['target']].strip()!r} must be an "
-                "integer id >= 0"
-            )
+            cell = row[idx["target"]].strip()
+            raise ValueError(f"line {line_no}: target = {cell!r} must be an integer id >= 0")
         if vals["t"] < 0:
-            raise ValueError(f"{name!r} line {line_no}: t = {vals['t']!r} must be >= 0")
+            raise ValueError(f"line {line_no}: t = {vals['t']!r} must be >= 0")
         rows.append((vals["t"], int(vals["target"]), vals["x"], vals["y"]))
     if not rows:
-        raise ValueError(f"{name!r} has a header but no data rows")
+        raise ValueError("the file has a header but no data rows")
     t = np.array([r[0] for r in rows])
     target = np.array([r[1] for r in rows], dtype=np.int64)
     xy = np.array([(r[2], r[3]) for r in rows])
-    keys = set()
+    seen = set()
     for ti, ki in zip(t.tolist(), target.tolist(), strict=True):
-        if (ti, ki) in keys:
-            raise ValueError(f"{name!r}: duplicate row for target {ki} at t = {ti!r}")
-        keys.add((ti, ki))
+        if (ti, ki) in seen:
+            raise ValueError(f"duplicate row for target {ki} at t = {ti!r}")
+        seen.add((ti, ki))
+    ids, counts = np.unique(target, return_counts=True)
+    if np.any(counts < 2):
+        k = int(ids[np.argmin(counts)])
+        raise ValueError(f"target {k} has only 1 row (each target needs >= 2 time stamps)")
     return ReplayData(t=t, target=target, xy=xy, sha256=hashlib.sha256(raw).hexdigest())
 
 
@@ -700,16 +734,31 @@ class TruthConfig:
         _set(self, "routes", routes)
         if self.n_targets is not None:
             check_number(o, "n_targets", self.n_targets, lo=1, hi=4096, integer=True)
-        _set(self, "speed_range", check_interval(o, "speed_range", self.speed_range, strict=False, lo=0.0))
+        _set(
+            self,
+            "speed_range",
+            check_interval(o, "speed_range", self.speed_range, strict=False, lo=0.0),
+        )
         _set(
             self,
             "levy_exponent",
-            _float(o, "levy_exponent", self.levy_exponent, lo=0.0, hi=3.0, lo_open=True, hi_open=True),
+            _float(
+                o, "levy_exponent", self.levy_exponent, lo=0.0, hi=3.0, lo_open=True, hi_open=True
+            ),
         )
-        _set(self, "levy_min_step", _float(o, "levy_min_step", self.levy_min_step, lo=0.0, lo_open=True))
         _set(
-            self, "levy_max_step", _float(o, "levy_max_step", self.levy_max_step, lo=self.levy_min_step)
+            self,
+            "levy_min_step",
+            _float(o, "levy_min_step", self.levy_min_step, lo=0.0, lo_open=True),
         )
+        _set(self, "levy_max_step", _float(o, "levy_max_step", self.levy_max_step, lo=0.0))
+        if self.levy_max_step < self.levy_min_step:
+            raise ConfigError(
+                o,
+                "levy_max_step",
+                f" = {self.levy_max_step!r} is below levy_min_step = {self.levy_min_step!r}: "
+                "allowed [levy_min_step, inf)",
+            )
         _set(self, "bend", _float(o, "bend", self.bend, lo=0.0))
         check_number(o, "truth_seed", self.truth_seed, lo=0, hi=2**31 - 1, integer=True)
         check_bool(o, "per_trial", self.per_trial)
@@ -724,29 +773,31 @@ class TruthConfig:
         if self.kind == "route":
             if not routes:
                 raise ConfigError(
-                    o, "routes", " is empty: truth.kind = \"route\" needs at least one route"
+                    o, "routes", ' is empty: truth.kind = "route" needs at least one route'
                 )
             if self.n_targets is not None and self.n_targets != len(routes):
                 raise ConfigError(
                     o,
                     "n_targets",
                     f" = {self.n_targets} differs from the number of routes ({len(routes)}): "
-                    "for kind \"route\" leave it out or make it equal",
+                    'for kind "route" leave it out or make it equal',
                 )
         elif self.kind == "levy":
             if self.n_targets is None and not routes:
                 raise ConfigError(
-                    o, "n_targets", " is required for truth.kind = \"levy\" (an integer >= 1)"
+                    o, "n_targets", ' is required for truth.kind = "levy" (an integer >= 1)'
                 )
         else:
             if self.replay_file is None:
                 raise ConfigError(
-                    o, "replay_file", " is required for truth.kind = \"replay\" (a CSV t,target,x,y)"
+                    o, "replay_file", ' is required for truth.kind = "replay" (a CSV t,target,x,y)'
                 )
             try:
-                replay = read_replay_csv(self.replay_file)
+                replay = _parse_replay(self.replay_file)
             except ValueError as exc:
-                raise ConfigError(o, "replay_file", f" = {show_value(self.replay_file)}: {exc}") from None
+                raise ConfigError(
+                    o, "replay_file", f" = {show_value(self.replay_file)}: {exc}"
+                ) from None
             if self.n_targets is not None and self.n_targets != replay.num_targets:
                 raise ConfigError(
                     o,
@@ -1010,7 +1061,7 @@ class Scenario:
                 raise ConfigError("", ("agents", i, "start"), f" = {show_value(a.start)} {where}")
         if self.truth.kind == "route":
             for i, r in enumerate(self.truth.routes):
-                names: list[PathLike] = [
+                names: list[FieldPath] = [
                     "start",
                     *(("waypoints", j) for j in range(len(r.waypoints))),
                     "end",

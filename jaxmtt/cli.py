@@ -1,0 +1,184 @@
+"""Command line: ``jaxmtt <command> ...`` (also ``python -m jaxmtt`` / ``python -m jaxmtt.cli``).
+
+Commands register themselves: each ``add_*_parser(subparsers)`` function in :data:`COMMANDS`
+adds one sub-command and sets its handler with ``set_defaults(handler=...)``; a handler takes the
+parsed ``argparse.Namespace`` and returns the exit status. To add a command (``run``, ``report``,
+``plot``, ``merge``), write its ``add_<name>_parser`` and append it to :data:`COMMANDS`. Import
+heavy modules (JAX, matplotlib) inside the handler, never at the top of this module: ``jaxmtt
+scenario ...`` must start fast and does not import JAX.
+
+Exit status: 0 on success, 2 on a usage error or an invalid scenario (the message is printed as
+``error: <message>`` on stderr, without a traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Callable, Sequence
+
+from jaxmtt.config import ScenarioError
+from jaxmtt.experiments.run import add_run_parser
+
+#: Exit status of a usage error or an invalid scenario.
+EXIT_INVALID = 2
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("jaxmtt")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+# ---------------------------------------------------------------------------------------------
+# jaxmtt scenario {check, list, show}
+# ---------------------------------------------------------------------------------------------
+
+
+def _scenario_check(args: argparse.Namespace) -> int:
+    from jaxmtt.world.scenario_io import load_scenario, scenario_to_toml
+
+    status = 0
+    for i, src in enumerate(args.sources):
+        try:
+            sc = load_scenario(src)
+        except ScenarioError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            status = EXIT_INVALID
+            continue
+        digest = sc.config_hash()
+        if args.format == "json":
+            doc = {"source": src, "config_hash": digest, "scenario": sc.to_dict(resolved=True)}
+            print(json.dumps(doc, indent=2))
+        else:
+            if i:
+                print()
+            header = (
+                f"scenario {sc.name!r} from {src}: valid\n"
+                f"{sc.n_agents} agents, {sc.num_targets} targets, {sc.sim.epochs} epochs of "
+                f"{sc.sim.period!r} s\nconfig_hash: {digest}"
+            )
+            sys.stdout.write(scenario_to_toml(sc, header=header, annotate=True))
+            print(f"# config_hash: {digest}")
+    return status
+
+
+def _scenario_list(args: argparse.Namespace) -> int:
+    from jaxmtt.world.scenarios import builtin_description, list_builtins
+
+    names = list_builtins()
+    width = max(len(n) for n in names)
+    for n in names:
+        print(f"{n:<{width}}  {builtin_description(n)}")
+    return 0
+
+
+def _scenario_show(args: argparse.Namespace) -> int:
+    from jaxmtt.world.scenario_io import load_scenario, scenario_to_toml
+    from jaxmtt.world.scenarios import list_builtins
+
+    sc = load_scenario(args.name)
+    is_file = os.path.isfile(args.name) or args.name not in list_builtins()
+    what = f"scenario from {args.name}:" if is_file else "built-in scenario"
+    header = (
+        f"{what} {sc.name!r} as a complete jaxmtt scenario file\n"
+        f"config_hash: {sc.config_hash()}\n"
+        "Load it with `jaxmtt scenario check FILE`; format: docs/scenario.md"
+    )
+    sys.stdout.write(scenario_to_toml(sc, header=header))
+    return 0
+
+
+def add_scenario_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``jaxmtt scenario {check,list,show}``."""
+    p = subparsers.add_parser(
+        "scenario",
+        help="validate, list and print scenarios",
+        description="Validate, list and print scenario configurations (no JAX needed).",
+    )
+    sub = p.add_subparsers(dest="scenario_command", metavar="ACTION", required=True)
+
+    c = sub.add_parser(
+        "check",
+        help="validate scenario files or built-in names and print the resolved configuration",
+        description="Validate each scenario (TOML file or built-in name) and print its resolved "
+        "configuration and config hash. Exit status 2 if any is invalid.",
+    )
+    c.add_argument(
+        "sources",
+        nargs="+",
+        metavar="FILE_OR_NAME",
+        help="a scenario TOML file or a built-in scenario name (see `jaxmtt scenario list`)",
+    )
+    c.add_argument(
+        "--format",
+        choices=("toml", "json"),
+        default="toml",
+        help="output format: annotated TOML (default) or JSON with the resolved values",
+    )
+    c.set_defaults(handler=_scenario_check)
+
+    ls = sub.add_parser(
+        "list", help="list the built-in scenarios", description="List the built-in scenarios."
+    )
+    ls.set_defaults(handler=_scenario_list)
+
+    s = sub.add_parser(
+        "show",
+        help="print a scenario as a complete TOML file",
+        description="Print a built-in scenario (or a scenario file, with its base merged in) as a "
+        "complete TOML file that `jaxmtt scenario check` reads back to the same configuration.",
+    )
+    s.add_argument("name", metavar="NAME", help="a built-in scenario name, or a scenario TOML file")
+    s.set_defaults(handler=_scenario_show)
+
+
+#: Sub-command registrars, in the order ``jaxmtt --help`` lists them. Later commands (run, report,
+#: plot, merge) append their ``add_<name>_parser`` here.
+COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+    add_scenario_parser,
+    add_run_parser,
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``jaxmtt`` argument parser with every registered command."""
+    parser = argparse.ArgumentParser(
+        prog="jaxmtt",
+        description="Multi-agent sensor planning for multi-target tracking (consensus JPDA + "
+        "multiagent rollout, Li, Krakow & Gopalswamy 2021) in JAX.",
+    )
+    parser.add_argument(
+        "--version", action="version", version=f"jaxmtt {_version()}", help="print the version"
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for register in COMMANDS:
+        register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit status.
+
+    Args:
+        argv: Arguments without the program name (default: ``sys.argv[1:]``).
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version or a usage error (argparse printed it)
+        return exc.code if isinstance(exc.code, int) else EXIT_INVALID
+    try:
+        return int(args.handler(args))
+    except (ScenarioError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,100 @@
+"""Communication graph of the fleet and consensus weight matrices.
+
+The fleet is an undirected proximity graph ``G = (V, E)``: agents ``i != j`` are neighbours when
+``||p_i - p_j|| <= d_c`` (the paper's universal communication range). ``N(i)`` is the neighbour
+set and ``d(i) = |N(i)|`` the degree. Consensus weights ``W`` (``f[n, n]``) are supported on
+``N(i) ∪ {i}``.
+"""
+
+from __future__ import annotations
+
+import numbers
+from typing import TYPE_CHECKING
+
+import jax.numpy as jnp
+
+if TYPE_CHECKING:
+    from jaxtyping import Array, Bool, Float, Int
+
+#: Weight kinds accepted by :func:`consensus_weights`.
+WEIGHT_KINDS = ("paper", "metropolis")
+
+
+def proximity_graph(
+    positions: Float[Array, "n 2"],
+    comm_range: float,
+    active: Bool[Array, " n"] | None = None,
+) -> Bool[Array, "n n"]:
+    """Adjacency matrix of the proximity (disc) communication graph.
+
+    ``A_ij = [i != j] * [active_i and active_j] * [||p_i - p_j||^2 <= d_c^2]``. The comparison is
+    made on squared distances, so the matrix is exactly symmetric and needs no square root.
+
+    Args:
+        positions: Agent positions ``p_i``, shape ``[n, 2]``.
+        comm_range: Communication range ``d_c >= 0`` (a Python number is validated; an array is
+            accepted as is so that the range may be traced).
+        active: Optional mask of agents that take part; inactive agents have no edges.
+
+    Returns:
+        Boolean adjacency ``A``, shape ``[n, n]``, symmetric with a ``False`` diagonal.
+
+    Raises:
+        ValueError: If ``comm_range`` is a number that is negative or not finite.
+    """
+    if isinstance(comm_range, numbers.Real) and not (0.0 <= float(comm_range) < float("inf")):
+        raise ValueError(f"comm_range must be a finite number >= 0, got {comm_range!r}")
+    positions = jnp.asarray(positions)
+    n = positions.shape[0]
+    diff = positions[:, None, :] - positions[None, :, :]
+    dist_sq = jnp.sum(diff * diff, axis=-1)
+    d_c = jnp.asarray(comm_range, dtype=positions.dtype)
+    adj = (dist_sq <= d_c * d_c) & ~jnp.eye(n, dtype=bool)
+    if active is not None:
+        active = jnp.asarray(active, dtype=bool)
+        adj = adj & active[:, None] & active[None, :]
+    return adj
+
+
+def degrees(adj: Bool[Array, "n n"]) -> Int[Array, " n"]:
+    """Degrees ``d(i) = |N(i)| = sum_{j != i} A_ij`` (the diagonal is ignored)."""
+    adj = _strip_diagonal(adj)
+    return jnp.sum(adj, axis=1, dtype=jnp.int32)
+
+
+def consensus_weights(adj: Bool[Array, "n n"], kind: str = "paper") -> Float[Array, "n n"]:
+    """Consensus weight matrix supported on ``N(i) ∪ {i}``.
+
+    * ``"paper"`` (the paper's eq. (consensus)): ``w_ij = 1 / (1 + d(i))`` for
+      ``j in N(i) ∪ {i}``, else 0. Row-stochastic but, on an irregular graph, not column
+      stochastic; on a connected graph ``W^L -> 1 pi^T`` with ``pi_j ∝ 1 + d(j)``, so the
+      iteration converges to the ``(1 + d)``-weighted network average, not the plain average.
+    * ``"metropolis"``: ``w_ij = 1 / (1 + max(d(i), d(j)))`` for ``j in N(i)``,
+      ``w_ii = 1 - sum_{j in N(i)} w_ij``. Symmetric and doubly stochastic (for a symmetric
+      ``adj``): on a connected graph it converges to the exact network average.
+
+    Args:
+        adj: Boolean adjacency, shape ``[n, n]`` (symmetric; the diagonal is ignored).
+        kind: ``"paper"`` or ``"metropolis"``.
+
+    Returns:
+        Weights ``W``, shape ``[n, n]``, in the default float dtype; rows sum to 1.
+
+    Raises:
+        ValueError: If ``kind`` is not one of ``"paper"``, ``"metropolis"``.
+    """
+    if kind not in WEIGHT_KINDS:
+        raise ValueError(f"kind must be one of {WEIGHT_KINDS}, got {kind!r}")
+    adj = _strip_diagonal(adj)
+    n = adj.shape[0]
+    eye = jnp.eye(n, dtype=bool)
+    deg = jnp.sum(adj, axis=1).astype(jnp.result_type(float))
+    if kind == "paper":
+        return jnp.where(adj | eye, 1.0 / (1.0 + deg)[:, None], 0.0)
+    off = jnp.where(adj, 1.0 / (1.0 + jnp.maximum(deg[:, None], deg[None, :])), 0.0)
+    return off + jnp.diag(1.0 - jnp.sum(off, axis=1))
+
+
+def _strip_diagonal(adj: Bool[Array, "n n"]) -> Bool[Array, "n n"]:
+    adj = jnp.asarray(adj, dtype=bool)
+    return adj & ~jnp.eye(adj.shape[0], dtype=bool)

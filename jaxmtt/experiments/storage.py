@@ -1,0 +1,64 @@
+"""Deterministic, atomic result files.
+
+* :func:`save_npz` writes a ``.npz`` archive whose bytes depend only on the arrays (fixed zip
+  timestamps, sorted names), through a temporary file renamed into place, so a killed run never
+  leaves a half-written result under the final name and the same trial always gives the same file.
+* :func:`write_json` does the same for JSON documents.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+_EPOCH = (1980, 1, 1, 0, 0, 0)
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
+    """The bytes of an ``.npz`` archive of ``arrays``, independent of time and insertion order."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(arrays):
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=_EPOCH)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            arr_buf = io.BytesIO()
+            np.lib.format.write_array(
+                arr_buf, np.ascontiguousarray(arrays[name]), allow_pickle=False
+            )
+            zf.writestr(info, arr_buf.getvalue())
+    return buf.getvalue()
+
+
+def save_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -> None:
+    """Atomically write a deterministic ``.npz`` archive (readable by ``numpy.load``)."""
+    _atomic_write(Path(path), npz_bytes(arrays))
+
+
+def write_json(path: str | os.PathLike, doc: Any) -> None:
+    """Atomically write a JSON document (sorted keys, 2-space indent)."""
+    text = json.dumps(doc, indent=2, sort_keys=True, allow_nan=True) + "\n"
+    _atomic_write(Path(path), text.encode())

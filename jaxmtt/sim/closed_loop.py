@@ -1,0 +1,219 @@
+"""Closed-loop simulation of the fleet: truth, cameras, trackers, consensus, policy.
+
+One *epoch* is one control period made of ``sim.steps_per_epoch`` sensing steps (5 at 5 Hz for the
+paper's 1 Hz control). Each sensing step:
+
+1. the targets move (the truth is generated for the whole trial up front, from a key);
+2. the agents move for ``dt`` with the velocity commanded at the start of the epoch;
+3. each camera measures the targets that exist, lie in its FoV and are not occluded;
+4. each agent runs its tracker (predict, gate, JPDA, track management, birth);
+5. consensus of information with the neighbours (``consensus.iterations`` = L iterations).
+
+At the end of the epoch the fleet's tracking error is scored by OSPA and the policy picks the
+velocities for the next epoch. A whole trial is one ``lax.scan`` over epochs (each a ``lax.scan``
+over sensing steps) inside one ``jax.jit``, compiled once per configuration (the scenario, the
+policy and the OSPA settings are static; the trial key is the only argument).
+
+Scores: ``ospa[e, i]`` is OSPA(c, p) between agent ``i``'s CONFIRMED track positions and the
+positions of the targets that exist, after the last sensing step of epoch ``e``; the *fleet*
+figure is the mean over agents, ``ospa_fleet[e] = mean_i ospa[e, i]`` (every agent holds its own
+picture of all targets after consensus, so this is the average quality of the agents' pictures,
+not the quality of a union of tracks).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import TYPE_CHECKING, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxmtt.consensus import consensus, proximity_graph
+from jaxmtt.filters.jpda import gate_threshold
+from jaxmtt.fleet import FleetParams, FleetState, Policy, fleet_params, initial_state
+from jaxmtt.metrics.ospa import ospa
+from jaxmtt.models.motion import agent_step
+from jaxmtt.sensors.camera import measure
+from jaxmtt.tracks.tracker import tracker_step
+from jaxmtt.types import CONFIRMED, TrackTable, Truth
+from jaxmtt.world.occlusion import occluded_batch
+from jaxmtt.world.truth import generate_truth, trial_truth_key
+
+if TYPE_CHECKING:
+    from jaxtyping import Array, Float, Int
+
+    from jaxmtt.config import Scenario
+
+
+class TrialResult(NamedTuple):
+    """Arrays of one closed-loop trial (``E`` epochs, ``S = E * steps + 1`` sensing instants).
+
+    Attributes:
+        truth: Ground truth at every sensing instant.
+        agent_pos: Agent positions ``[S, n, 2]``.
+        agent_theta: Agent headings ``[S, n]``.
+        control: Velocity commanded for each epoch ``[E, n, 2]``.
+        tables: Every agent's track table at the end of each epoch (leading axes ``[E, n]``).
+        ospa: Per-agent OSPA at the end of each epoch ``[E, n]``.
+        ospa_fleet: Fleet OSPA = mean over agents ``[E]``.
+        n_confirmed: Confirmed tracks per agent at the end of each epoch ``[E, n]``.
+    """
+
+    truth: Truth
+    agent_pos: Float[Array, "S n 2"]
+    agent_theta: Float[Array, "S n"]
+    control: Float[Array, "E n 2"]
+    tables: TrackTable
+    ospa: Float[Array, "E n"]
+    ospa_fleet: Float[Array, " E"]
+    n_confirmed: Int[Array, "E n"]
+
+
+def sensing_step(
+    key: jax.Array,
+    state: FleetState,
+    target_pos: Float[Array, "K 2"],
+    target_exists: jax.Array,
+    params: FleetParams,
+    scenario: Scenario,
+) -> FleetState:
+    """Advance the fleet by one sensing step (move, measure, track, fuse)."""
+    n = len(scenario.agents)
+    sim, tr, cs = scenario.sim, scenario.tracker, scenario.consensus
+    agents = jax.vmap(agent_step, in_axes=(0, 0, 0, None))(
+        state.agents, state.control, params.v_max, sim.dt
+    )
+    observable = target_exists & ~occluded_batch(params.occ, target_pos)
+    keys = jax.random.split(key, n)
+    scans, _, _ = jax.vmap(
+        partial(
+            measure,
+            p_d=sim.p_d,
+            max_meas=tr.max_meas,
+            noise_scale=sim.noise_scale,
+            clutter_rate=sim.clutter_rate,
+        ),
+        in_axes=(0, 0, None, None, 0),
+    )(keys, agents.pos, target_pos, observable, params.cams)
+    step = partial(tracker_step, n_agents=n, cfg=tr)
+    tables, next_label, _ = jax.vmap(step, in_axes=(0, 0, 0, 0, 0, None, None, None))(
+        state.tables,
+        state.next_label,
+        scans,
+        agents.pos,
+        params.cams,
+        params.occ,
+        params.F,
+        params.Q,
+        agent_id=jnp.arange(n),
+    )
+    if cs.iterations > 0:
+        adj = proximity_graph(agents.pos, cs.comm_range)
+        tables = consensus(
+            tables,
+            adj,
+            iterations=cs.iterations,
+            weights=cs.weights,
+            gate=gate_threshold(cs.gate_prob, dim=2),
+            tentative_blocks_adoption=True,
+        )
+    return state._replace(agents=agents, tables=tables, next_label=next_label)
+
+
+def fleet_ospa(
+    tables: TrackTable,
+    target_pos: Float[Array, "K 2"],
+    target_exists: jax.Array,
+    *,
+    c: float,
+    p: float,
+) -> Float[Array, " n"]:
+    """Per-agent OSPA of the confirmed track positions against the existing targets."""
+    return jax.vmap(
+        lambda t: ospa(t.mean[:, :2], t.status == CONFIRMED, target_pos, target_exists, c=c, p=p)
+    )(tables)
+
+
+def simulate(
+    key: jax.Array,
+    scenario: Scenario,
+    policy: Policy,
+    *,
+    truth: Truth | None = None,
+    trial: int | Int[Array, ""] = 0,
+    seed: int = 0,
+    ospa_c: float = 40.0,
+    ospa_p: float = 2.0,
+    dtype=jnp.float32,
+) -> TrialResult:
+    """Run one closed-loop trial (pure function of its key; jit it at the call site).
+
+    Args:
+        key: Trial key (noise of the sensors and the planner's samples).
+        scenario: The scenario (static).
+        policy: The decision function (static).
+        truth: Ground truth to use; by default generated from the scenario's truth settings with
+            :func:`jaxmtt.world.truth.trial_truth_key` (shared across trials unless ``per_trial``).
+        trial: Trial index (for per-trial truth).
+        seed: Experiment seed (for per-trial truth).
+        ospa_c: OSPA cut-off.
+        ospa_p: OSPA order.
+        dtype: Floating dtype of the simulation.
+
+    Returns:
+        The trial's arrays (:class:`TrialResult`).
+    """
+    sim = scenario.sim
+    n_steps = sim.epochs * sim.steps_per_epoch
+    if truth is None:
+        tcfg = scenario.truth
+        tkey = trial_truth_key(seed, trial, tcfg.truth_seed, tcfg.per_trial)
+        truth = generate_truth(tkey, tcfg, scenario.map, n_steps, sim.dt)
+    truth = Truth(truth.pos.astype(dtype), truth.vel.astype(dtype), truth.exists)
+    params = fleet_params(scenario, dtype)
+    state0 = initial_state(scenario, dtype)
+    steps = sim.steps_per_epoch
+
+    def epoch(state: FleetState, inputs):
+        e, k = inputs
+        k_sense, k_policy = jax.random.split(k)
+
+        def sense(st, xs):
+            j, kk = xs
+            s = e * steps + j + 1
+            st = sensing_step(kk, st, truth.pos[s], truth.exists[s], params, scenario)
+            return st, (st.agents.pos, st.agents.theta)
+
+        state, (pos, theta) = jax.lax.scan(
+            sense, state, (jnp.arange(steps), jax.random.split(k_sense, steps))
+        )
+        s_end = (e + 1) * steps
+        score = fleet_ospa(state.tables, truth.pos[s_end], truth.exists[s_end], c=ospa_c, p=ospa_p)
+        control_used = state.control
+        state = state._replace(control=policy(k_policy, state, params).astype(dtype))
+        n_conf = jnp.sum(state.tables.status == CONFIRMED, axis=-1)
+        return state, (pos, theta, control_used, state.tables, score, n_conf)
+
+    # Epoch 0 starts hovering: nothing is known yet, so the policy has no track to go to.
+    _, (pos, theta, control, tables, score, n_conf) = jax.lax.scan(
+        epoch, state0, (jnp.arange(sim.epochs), jax.random.split(key, sim.epochs))
+    )
+    n = len(scenario.agents)
+    agent_pos = jnp.concatenate([state0.agents.pos[None], pos.reshape(n_steps, n, 2)], axis=0)
+    agent_theta = jnp.concatenate([state0.agents.theta[None], theta.reshape(n_steps, n)], axis=0)
+    return TrialResult(
+        truth=truth,
+        agent_pos=agent_pos,
+        agent_theta=agent_theta,
+        control=control,
+        tables=tables,
+        ospa=score,
+        ospa_fleet=jnp.mean(score, axis=-1),
+        n_confirmed=n_conf,
+    )
+
+
+def trial_key(seed: int, trial: int | Int[Array, ""]) -> jax.Array:
+    """The key of trial ``trial`` of an experiment with seed ``seed``."""
+    return jax.random.fold_in(jax.random.PRNGKey(seed), trial)

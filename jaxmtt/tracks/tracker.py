@@ -1,0 +1,124 @@
+"""One scan of one agent's tracker: predict, gate, JPDA, update, manage, initiate.
+
+This is the single tracker used both by the closed-loop simulation and by the planner's
+``tracker`` fidelity: the planner imagines the future with the same code that tracks the present.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxmtt.filters import jpda
+from jaxmtt.filters.kalman import innovation, predict
+from jaxmtt.models.motion import H_POS
+from jaxmtt.sensors.camera import CameraParams, in_fov, noise_cov_batch
+from jaxmtt.tracks.management import birth, confirm_and_delete, record_scan
+from jaxmtt.types import EMPTY, Scan, TrackTable
+from jaxmtt.world.occlusion import OcclusionMap, occluded_batch
+
+if TYPE_CHECKING:
+    from jaxtyping import Array, Bool, Float, Int
+
+    from jaxmtt.config import TrackerConfig
+
+
+class ScanDiagnostics(NamedTuple):
+    """What one tracker step saw (for tests and plots).
+
+    Attributes:
+        beta: Association probabilities ``[T, M + 1]`` (column 0 = missed).
+        counted: Which tracks counted this scan (observable or detected).
+        detected: Which tracks counted a detection.
+        unclaimed: Which measurements started new tracks (or would have, if slots were free).
+    """
+
+    beta: Float[Array, "T M1"]
+    counted: Bool[Array, " T"]
+    detected: Bool[Array, " T"]
+    unclaimed: Bool[Array, " M"]
+
+
+def tracker_step(
+    table: TrackTable,
+    next_label: Int[Array, ""],
+    scan: Scan,
+    sensor_pos: Float[Array, "2"],
+    cam: CameraParams,
+    occ: OcclusionMap,
+    F: Float[Array, "4 4"],
+    Q: Float[Array, "4 4"],
+    *,
+    agent_id: int | Int[Array, ""],
+    n_agents: int,
+    cfg: TrackerConfig,
+) -> tuple[TrackTable, Int[Array, ""], ScanDiagnostics]:
+    """Advance one agent's track table by one sensing step.
+
+    Steps: Kalman prediction of every occupied slot; ``R`` per track at its predicted position;
+    chi-square gating; JPDA association probabilities (``cfg.association``); JPDA update;
+    detection history of the counted scans; confirmation and deletion; birth from measurements
+    in no track's gate.
+
+    Args:
+        table: The agent's track table.
+        next_label: The agent's label counter.
+        scan: This step's measurements.
+        sensor_pos: Camera position at the scan.
+        cam: Camera parameters.
+        occ: Occlusion map (tracks predicted inside it are not expected to be seen).
+        F: Target transition matrix over one sensing step.
+        Q: Target process-noise covariance over one sensing step.
+        agent_id: Index of the agent.
+        n_agents: Number of agents (labels).
+        cfg: Tracker configuration (static).
+
+    Returns:
+        ``(table, next_label, diagnostics)``.
+    """
+    dtype = table.mean.dtype
+    F = jnp.asarray(F, dtype)
+    Q = jnp.asarray(Q, dtype)
+    H = jnp.asarray(H_POS, dtype)
+    occupied = table.status != EMPTY
+
+    mean, cov = jax.vmap(predict, in_axes=(0, 0, None, None))(table.mean, table.cov, F, Q)
+    mean = jnp.where(occupied[:, None], mean, table.mean)
+    cov = jnp.where(occupied[:, None, None], cov, table.cov)
+
+    pred_pos = mean[:, :2]
+    R = noise_cov_batch(sensor_pos, pred_pos, cam)
+    z_pred, S = jax.vmap(innovation, in_axes=(0, 0, None, 0))(mean, cov, H, R)
+    threshold = jpda.gate_threshold(cfg.p_g)
+    gated, log_lik = jpda.gate(z_pred, S, scan.z, occupied, scan.valid, threshold)
+    beta = jpda.association_probabilities(
+        log_lik,
+        gated,
+        occupied,
+        p_d=cfg.p_d,
+        p_g=cfg.p_g,
+        clutter_density=cfg.clutter_density,
+        method=cfg.association,
+        lbp_iterations=cfg.lbp_iterations,
+    )
+    upd_mean, upd_cov = jax.vmap(jpda.jpda_update, in_axes=(0, 0, None, 0, 0, None))(
+        mean, cov, scan.z, beta, R, H
+    )
+    mean = jnp.where(occupied[:, None], upd_mean, mean)
+    cov = jnp.where(occupied[:, None, None], upd_cov, cov)
+    table = table._replace(mean=mean, cov=cov)
+
+    observable = in_fov(sensor_pos, pred_pos, cam.fov) & ~occluded_batch(occ, pred_pos)
+    detected = occupied & (1.0 - beta[:, 0] >= cfg.hit_threshold)
+    counted = occupied & (observable | detected)
+    table = record_scan(table, counted, detected)
+    table = confirm_and_delete(table, cfg)
+
+    unclaimed = scan.valid & ~jnp.any(gated, axis=0)
+    R_meas = noise_cov_batch(sensor_pos, scan.z, cam)
+    table, next_label = birth(
+        table, next_label, scan.z, R_meas, unclaimed, agent_id=agent_id, n_agents=n_agents, cfg=cfg
+    )
+    return table, next_label, ScanDiagnostics(beta, counted, detected, unclaimed)
