@@ -935,7 +935,10 @@ class PlannerConfig:
         de_cr: DE crossover probability CR, in [0, 1].
         strategy: ``"rand1bin"`` or ``"best1bin"``.
         all_at_once_population_per_dim: Population of the joint (all-agents-at-once) problem per
-            decision dimension (2 per agent), >= 2; ``None``: use ``population``.
+            decision dimension (2 per agent), >= 2: the joint DE of 3 agents has 8 * 6 = 48
+            members by default (the population grows with the dimension of the joint space).
+        belief_tracks: Track slots of the planning belief (the confirmed tracks are compacted
+            into this many slots; the most certain are dropped if there are more), in [1, 256].
         base_policy_sign: ``"toward"`` (fly toward the chosen track, our default) or ``"paper"``
             (the paper's printed equation, which points away from it).
     """
@@ -949,7 +952,8 @@ class PlannerConfig:
     de_f: float = 0.8
     de_cr: float = 0.9
     strategy: str = "rand1bin"
-    all_at_once_population_per_dim: int | None = None
+    all_at_once_population_per_dim: int = 8
+    belief_tracks: int = 6
     base_policy_sign: str = "toward"
 
     def __post_init__(self) -> None:
@@ -963,15 +967,15 @@ class PlannerConfig:
         _set(self, "de_f", _float(o, "de_f", self.de_f, lo=0.0, hi=2.0, lo_open=True))
         _set(self, "de_cr", _float(o, "de_cr", self.de_cr, lo=0.0, hi=1.0))
         check_choice(o, "strategy", self.strategy, ("rand1bin", "best1bin"))
-        if self.all_at_once_population_per_dim is not None:
-            check_number(
-                o,
-                "all_at_once_population_per_dim",
-                self.all_at_once_population_per_dim,
-                lo=2,
-                hi=100_000,
-                integer=True,
-            )
+        check_number(
+            o,
+            "all_at_once_population_per_dim",
+            self.all_at_once_population_per_dim,
+            lo=2,
+            hi=100_000,
+            integer=True,
+        )
+        check_number(o, "belief_tracks", self.belief_tracks, lo=1, hi=256, integer=True)
         check_choice(o, "base_policy_sign", self.base_policy_sign, ("toward", "paper"))
 
     def to_dict(self) -> dict[str, Any]:

@@ -30,8 +30,9 @@ def brute_force_marginals(log_w: np.ndarray) -> np.ndarray:
     log_w = np.asarray(log_w, dtype=np.float64)
     n_t, m1 = log_w.shape
     possible = log_w > NEG_INF / 2
-    w = np.where(possible, np.exp(log_w - np.max(np.where(possible, log_w, -np.inf), 1)[:, None]),
-                 0.0)
+    w = np.where(
+        possible, np.exp(log_w - np.max(np.where(possible, log_w, -np.inf), 1)[:, None]), 0.0
+    )
     options = [[j for j in range(m1) if possible[t, j]] for t in range(n_t)]
     beta = np.zeros((n_t, m1))
     total = 0.0
@@ -75,8 +76,9 @@ def random_params(rng):
 
 
 def np_log_weights(log_lik, gated, track_valid, p_d, p_g, clutter_density):
-    lw = np.where(gated & track_valid[:, None],
-                  math.log(p_d) + log_lik - math.log(clutter_density), NEG_INF)
+    lw = np.where(
+        gated & track_valid[:, None], math.log(p_d) + log_lik - math.log(clutter_density), NEG_INF
+    )
     miss = np.where(track_valid, math.log(1 - p_d * p_g), 0.0)
     return np.concatenate([miss[:, None], lw], axis=1)
 
@@ -113,8 +115,9 @@ def test_gate_matches_scipy(x64):
     z_nan[1] = np.nan  # padding may hold anything
     S_bad[2] = 0.0
     thr = jpda.gate_threshold(0.9)
-    gated, log_lik = jpda.gate(jnp.array(z_pred), jnp.array(S_bad), jnp.array(z_nan),
-                               jnp.array(tv), jnp.array(mv), thr)
+    gated, log_lik = jpda.gate(
+        jnp.array(z_pred), jnp.array(S_bad), jnp.array(z_nan), jnp.array(tv), jnp.array(mv), thr
+    )
     gated, log_lik = np.asarray(gated), np.asarray(log_lik)
     assert np.all(np.isfinite(log_lik))
     for t in range(n_t):
@@ -143,9 +146,17 @@ def test_log_weights_match_numpy(x64):
 def test_bad_parameters_raise():
     ll, g, tv = (jnp.zeros((2, 3)), jnp.ones((2, 3), bool), jnp.ones(2, bool))
     ok = dict(p_d=0.9, p_g=0.99, clutter_density=1e-3)
-    for name, bad in [("p_d", 0.0), ("p_d", 1.01), ("p_d", -0.5), ("p_g", 0.0), ("p_g", 1.0),
-                      ("p_g", 1.5), ("clutter_density", 0.0), ("clutter_density", -1.0),
-                      ("clutter_density", float("inf"))]:
+    for name, bad in [
+        ("p_d", 0.0),
+        ("p_d", 1.01),
+        ("p_d", -0.5),
+        ("p_g", 0.0),
+        ("p_g", 1.0),
+        ("p_g", 1.5),
+        ("clutter_density", 0.0),
+        ("clutter_density", -1.0),
+        ("clutter_density", float("inf")),
+    ]:
         with pytest.raises(ValueError, match=name):
             jpda.association_log_weights(ll, g, tv, **{**ok, name: bad})
         with pytest.raises(ValueError, match=name):
@@ -167,8 +178,9 @@ def test_bad_parameters_raise():
     with pytest.raises(ValueError, match="exact"):
         jpda.marginals_exact(jnp.zeros((n, n + 1)))
     with pytest.raises(ValueError, match="exact"):
-        jpda.association_probabilities(jnp.zeros((n, n)), jnp.ones((n, n), bool),
-                                       jnp.ones(n, bool), **ok)
+        jpda.association_probabilities(
+            jnp.zeros((n, n)), jnp.ones((n, n), bool), jnp.ones(n, bool), **ok
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -184,7 +196,8 @@ def test_exact_equals_brute_force(x64):
     prm = random_params(rng)
     ll, g, tv, lw = _batch(rng, n, *shape, prm)
     beta = jax.vmap(lambda a, b, c: jpda.association_probabilities(a, b, c, **prm))(
-        jnp.array(ll), jnp.array(g), jnp.array(tv))
+        jnp.array(ll), jnp.array(g), jnp.array(tv)
+    )
     beta = np.asarray(beta)
     for i in range(n):
         np.testing.assert_allclose(beta[i], brute_force_marginals(lw[i]), atol=1e-6)
@@ -213,8 +226,9 @@ def test_exact_equals_brute_force_sweep(x64):
     f = jax.jit(jax.vmap(jpda.marginals_exact))
     for shape in [(6, 6), (6, 3), (3, 6), (5, 1), (1, 5)]:
         n = 200 if shape == (6, 6) else 150
-        lw = np.stack([np_log_weights(*random_problem(rng, *shape), **random_params(rng))
-                       for _ in range(n)])
+        lw = np.stack(
+            [np_log_weights(*random_problem(rng, *shape), **random_params(rng)) for _ in range(n)]
+        )
         beta = np.asarray(f(jnp.array(lw)))
         ref = np.stack([brute_force_marginals(a) for a in lw])
         np.testing.assert_allclose(beta, ref, atol=1e-6)
@@ -229,8 +243,9 @@ def test_exact_at_largest_size(x64):
     k = jpda.MAX_EXACT_MEASUREMENTS
     f = jax.jit(jax.vmap(jpda.marginals_exact))
     for shape in [(k, k), (k, k + 3)]:  # subsets of measurements / of tracks
-        lw = np.stack([np_log_weights(*_sparse_large_problem(rng, *shape), **prm)
-                       for _ in range(3)])
+        lw = np.stack(
+            [np_log_weights(*_sparse_large_problem(rng, *shape), **prm) for _ in range(3)]
+        )
         beta = np.asarray(f(jnp.array(lw)))
         for b, a in zip(beta, lw, strict=True):
             np.testing.assert_allclose(b, brute_force_marginals(a), atol=1e-6)
@@ -250,11 +265,16 @@ def test_lbp_equals_stonesoup_fixed_iterations(x64):
     from stonesoup.dataassociator.probability import JPDAwithLBP
 
     rng = np.random.default_rng(5)
-    lw = np.stack([np_log_weights(*random_problem(rng, 5, 6, p_valid=1.0), **random_params(rng))
-                   for _ in range(40)])
+    lw = np.stack(
+        [
+            np_log_weights(*random_problem(rng, 5, 6, p_valid=1.0), **random_params(rng))
+            for _ in range(40)
+        ]
+    )
     for k in (1, 2, 5, 20):
-        ours = np.asarray(jax.vmap(lambda a, k=k: jpda.marginals_lbp(a, iterations=k))(
-            jnp.array(lw)))
+        ours = np.asarray(
+            jax.vmap(lambda a, k=k: jpda.marginals_lbp(a, iterations=k))(jnp.array(lw))
+        )
         for a, b in zip(lw, ours, strict=True):
             lik = np.exp(a)  # Stone Soup's likelihood matrix (zeros where gated out)
             ref = JPDAwithLBP._loopy_belief_propagation(lik / lik[:, :1], k, np.inf)
@@ -323,9 +343,11 @@ def _stonesoup_posteriors(tracks, hyps, updater, n_t):
         for h in hyps[tr]:
             states.append(h.prediction if not h else updater.update(h))
             weights.append(float(h.probability))
-        mu, cov = gm_reduce_single(StateVectors([s.state_vector for s in states]),
-                                   np.stack([s.covar for s in states], axis=2),
-                                   np.asarray(weights))
+        mu, cov = gm_reduce_single(
+            StateVectors([s.state_vector for s in states]),
+            np.stack([s.covar for s in states], axis=2),
+            np.asarray(weights),
+        )
         mus[t] = np.asarray(mu, float).ravel()[_PERM]
         covs[t] = np.asarray(cov, float)[np.ix_(_PERM, _PERM)]
     return mus, covs
@@ -353,8 +375,9 @@ def test_jpda_probabilities_and_update_equal_stonesoup(x64):
         rng = np.random.default_rng(100 + seed)
         tracks, dets, t1, predictor, mm, R, preds = _stonesoup_scene(rng, n_t, n_m)
         updater = KalmanUpdater(mm, use_joseph_cov=True)
-        hyp = PDAHypothesiser(predictor, updater, clutter_spatial_density=lam, prob_detect=p_d,
-                              prob_gate=p_g)
+        hyp = PDAHypothesiser(
+            predictor, updater, clutter_spatial_density=lam, prob_detect=p_d, prob_gate=p_g
+        )
         ss_exact = JPDA(hyp).associate(set(tracks), set(dets), t1)
         ss_lbp = JPDAwithLBP(hyp).associate(set(tracks), set(dets), t1)
         ref_exact.append(_stonesoup_beta(tracks, dets, ss_exact, _T_PAD, _M_PAD))
@@ -378,13 +401,15 @@ def test_jpda_probabilities_and_update_equal_stonesoup(x64):
         kw = dict(p_d=p_d, p_g=p_g, clutter_density=lam)
         beta = jpda.association_probabilities(log_lik, gated, t_ok, **kw)
         # LBP: Stone Soup stops at its convergence test (delta = 1e-3); we run to the fixed point
-        beta_lbp = jpda.association_probabilities(log_lik, gated, t_ok, **kw, method="lbp",
-                                                  lbp_iterations=50)
+        beta_lbp = jpda.association_probabilities(
+            log_lik, gated, t_ok, **kw, method="lbp", lbp_iterations=50
+        )
         upd = jax.vmap(jpda.jpda_update, in_axes=(0, 0, None, 0, None, None))
         return (beta, beta_lbp, *upd(mean, cov, zz, beta, Rj, H))
 
-    beta, beta_lbp, mu, cov = (np.asarray(a) for a in jax.vmap(ours)(
-        *(jnp.array(a) for a in (means, covs, z, tv, mv))))
+    beta, beta_lbp, mu, cov = (
+        np.asarray(a) for a in jax.vmap(ours)(*(jnp.array(a) for a in (means, covs, z, tv, mv)))
+    )
     np.testing.assert_allclose(beta, np.stack(ref_exact), atol=1e-9)
     np.testing.assert_allclose(beta_lbp, np.stack(ref_lbp), atol=1e-3)
     assert np.abs(beta_lbp - np.stack(ref_lbp)).max() > 0  # Stone Soup stopped before the end
@@ -406,23 +431,47 @@ def test_update_ignores_padding_and_reduces_to_kalman(x64):
     R = np.array([[0.3, 0.05], [0.05, 0.2]])
     z = rng.normal(size=(4, 2))
     beta = np.array([0.2, 0.5, 0.3, 0.0, 0.0])
-    mu, cov = jpda.jpda_update(jnp.array(x), jnp.array(P), jnp.array(z[:2]), jnp.array(beta[:3]),
-                               jnp.array(R), jnp.array(H_POS))
+    mu, cov = jpda.jpda_update(
+        jnp.array(x),
+        jnp.array(P),
+        jnp.array(z[:2]),
+        jnp.array(beta[:3]),
+        jnp.array(R),
+        jnp.array(H_POS),
+    )
     z_pad = z.copy()
     z_pad[2:] = np.nan
-    mu2, cov2 = jpda.jpda_update(jnp.array(x), jnp.array(P), jnp.array(z_pad), jnp.array(beta),
-                                 jnp.array(R), jnp.array(H_POS))
+    mu2, cov2 = jpda.jpda_update(
+        jnp.array(x),
+        jnp.array(P),
+        jnp.array(z_pad),
+        jnp.array(beta),
+        jnp.array(R),
+        jnp.array(H_POS),
+    )
     np.testing.assert_allclose(mu2, mu, rtol=1e-12)
     np.testing.assert_allclose(cov2, cov, rtol=1e-12)
     # certain association: the ordinary Kalman update; certain miss: the prediction
     S = H_POS @ P @ H_POS.T + R
     K = P @ H_POS.T @ np.linalg.inv(S)
-    mu3, cov3 = jpda.jpda_update(jnp.array(x), jnp.array(P), jnp.array(z_pad),
-                                 jnp.array([0.0, 0, 1, 0, 0]), jnp.array(R), jnp.array(H_POS))
+    mu3, cov3 = jpda.jpda_update(
+        jnp.array(x),
+        jnp.array(P),
+        jnp.array(z_pad),
+        jnp.array([0.0, 0, 1, 0, 0]),
+        jnp.array(R),
+        jnp.array(H_POS),
+    )
     np.testing.assert_allclose(mu3, x + K @ (z[1] - H_POS @ x), rtol=1e-10)
     np.testing.assert_allclose(cov3, (np.eye(4) - K @ H_POS) @ P, rtol=1e-9, atol=1e-12)
-    mu4, cov4 = jpda.jpda_update(jnp.array(x), jnp.array(P), jnp.array(z_pad),
-                                 jnp.array([1.0, 0, 0, 0, 0]), jnp.array(R), jnp.array(H_POS))
+    mu4, cov4 = jpda.jpda_update(
+        jnp.array(x),
+        jnp.array(P),
+        jnp.array(z_pad),
+        jnp.array([1.0, 0, 0, 0, 0]),
+        jnp.array(R),
+        jnp.array(H_POS),
+    )
     np.testing.assert_allclose(mu4, x)
     np.testing.assert_allclose(cov4, P, rtol=1e-12)
 
@@ -485,8 +534,10 @@ def _kernel_inputs(rng, batch, n_t, n_m):
     mv = rng.random((batch, n_m)) < 0.8
     z = z_pred[:, rng.integers(n_t, size=n_m)] + rng.normal(0, 0.5, (batch, n_m, 2))
     z = np.where(mv[..., None], z, np.nan)  # padding rows hold NaN on purpose
-    return tuple(np.asarray(a, np.float32) if a.dtype.kind == "f" else a
-                 for a in (z_pred, S, z, tv, mv, mean, cov, R))
+    return tuple(
+        np.asarray(a, np.float32) if a.dtype.kind == "f" else a
+        for a in (z_pred, S, z, tv, mv, mean, cov, R)
+    )
 
 
 @pytest.mark.jitted
@@ -500,11 +551,14 @@ def test_jit_vmap_equals_eager_float32():
     args = tuple(jnp.array(a) for a in _kernel_inputs(rng, 16, 4, 6))
     z_pred, S, z, tv, mv = args[:5]
     gated, log_lik = jax.jit(jax.vmap(lambda *a: jpda.gate(*a, jpda.gate_threshold(0.99))))(
-        z_pred, S, z, tv, mv)
+        z_pred, S, z, tv, mv
+    )
     log_w = jax.jit(jax.vmap(lambda a, b, c: jpda.association_log_weights(a, b, c, **_KERNEL_PRM)))(
-        log_lik, gated, tv)
+        log_lik, gated, tv
+    )
     ref = np.stack([brute_force_marginals(a) for a in np.asarray(log_w, np.float64)])
     for method in ("exact", "lbp"):
+
         def fn(*a, method=method):
             return _tracker_kernel(*a, method=method)
 
@@ -566,9 +620,16 @@ def lbp_error_study(n=1000, seed=123, iterations=(20, 200)):
 
         def probs(zp, s, zz, t, m, method, it, lam=lam):
             gated, log_lik = jpda.gate(zp, s, zz, t, m, jpda.gate_threshold(p_g))
-            return jpda.association_probabilities(log_lik, gated, t, p_d=p_d, p_g=p_g,
-                                                  clutter_density=lam, method=method,
-                                                  lbp_iterations=it)
+            return jpda.association_probabilities(
+                log_lik,
+                gated,
+                t,
+                p_d=p_d,
+                p_g=p_g,
+                clutter_density=lam,
+                method=method,
+                lbp_iterations=it,
+            )
 
         args = tuple(jnp.array(a) for a in (z_pred, S, z, tv, mv))
         exact = np.asarray(jax.jit(jax.vmap(lambda *a: probs(*a, "exact", 0)))(*args))
@@ -577,8 +638,11 @@ def lbp_error_study(n=1000, seed=123, iterations=(20, 200)):
             lbp = np.asarray(jax.jit(jax.vmap(lambda *a, it=it: probs(*a, "lbp", it)))(*args))
             err = np.where(mask, np.abs(lbp - exact), 0.0)
             per_problem = err.reshape(n, -1).max(1)
-            out[(name, it)] = (float(err.sum() / mask.sum()), float(err.max()),
-                               float((per_problem > 0.05).mean()))
+            out[(name, it)] = (
+                float(err.sum() / mask.sum()),
+                float(err.max()),
+                float((per_problem > 0.05).mean()),
+            )
     return out
 
 

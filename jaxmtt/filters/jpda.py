@@ -280,9 +280,7 @@ def _subset_bits(k: int) -> np.ndarray:
     return ((s[None, :] >> np.arange(k, dtype=np.int64)[:, None]) & 1).astype(bool)
 
 
-def _subset_logz(
-    log_empty: Float[Array, " N"], log_pair: Float[Array, "N K"]
-) -> Float[Array, ""]:
+def _subset_logz(log_empty: Float[Array, " N"], log_pair: Float[Array, "N K"]) -> Float[Array, ""]:
     r"""Log partition function of partial one-to-one matchings, by DP over subsets of K items.
 
     Scans the ``N`` rows; the table ``f[s]`` (``2**K`` entries, bit ``i`` of ``s`` set = item
@@ -400,9 +398,7 @@ def _loo_log1p_sum_exp(a: Float[Array, "A B"], axis: int) -> Float[Array, "A B"]
     return jnp.moveaxis(jax.nn.logsumexp(b, axis=-1), -1, axis)
 
 
-def marginals_lbp(
-    log_w: Float[Array, "T M1"], *, iterations: int = 20
-) -> Float[Array, "T M1"]:
+def marginals_lbp(log_w: Float[Array, "T M1"], *, iterations: int = 20) -> Float[Array, "T M1"]:
     r"""Approximate JPDA marginals by loopy belief propagation (Williams & Lau 2014).
 
     With the likelihood ratios :math:`\ell_{tj} = w_{tj} / w_{t0}` (Stone Soup's

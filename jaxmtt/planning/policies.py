@@ -1,18 +1,38 @@
 """Decision functions of the fleet: ``decide(key, state, params) -> velocities[n, 2]``.
 
 Each policy is built from a scenario by :func:`make_policy` and is a pure function, jitted by the
-caller (the closed loop jits a whole trial around it).
+caller (the closed loop jits a whole trial around it; :func:`jit_decision` jits one decision).
+
+* ``base`` — the paper's base policy for every agent.
+* ``agent-by-agent`` — the paper's Algorithm 1: start from the base policy, then for each agent in
+  turn (index order) maximise the Q-value over its own 2-D action by Differential Evolution, the
+  others fixed (those already decided at their new values). Each agent plans on its own
+  post-consensus tracks with its own samples. The agent's base action is a member of the initial
+  population and the best member is kept, so on the same samples the decision's Q is never below
+  that of the actions it started from.
+* ``greedy`` — agent-by-agent with horizon 1 (the paper's greedy baseline).
+* ``all-at-once`` — one DE over the 2n-dimensional joint action on one belief (centralised:
+  agent 0's post-consensus tracks), seeded with the joint base action; the population is
+  ``planner.all_at_once_population_per_dim * 2n`` (scaled with the dimension).
+
+Actions are optimised in polar form (speed in ``[0, v_max]``, heading in a ``2 pi`` box centred on
+the base-policy heading, see ``docs/de.md``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
 from typing import TYPE_CHECKING
 
 import jax
+import jax.numpy as jnp
 
 from jaxmtt.fleet import FleetParams, FleetState, Policy
+from jaxmtt.planning import de
 from jaxmtt.planning.base_policy import base_policy
+from jaxmtt.planning.belief import Belief, belief_from_table
+from jaxmtt.planning.qvalue import PlanInputs, draw_samples, q_values_from_samples
 
 if TYPE_CHECKING:
     from jaxmtt.config import Scenario
@@ -32,7 +52,120 @@ def base_policy_decide(scenario: Scenario) -> Policy:
     return decide
 
 
-_POLICIES = {"base": base_policy_decide}
+def _de_settings(scenario: Scenario, population: int) -> de.DESettings:
+    pl = scenario.planner
+    return de.DESettings(
+        population=population,
+        generations=pl.generations,
+        F=pl.de_f,
+        CR=pl.de_cr,
+        strategy=pl.strategy,
+    )
+
+
+def planning_belief(table, max_tracks: int) -> Belief:
+    """The CONFIRMED tracks of a table, compacted into ``max_tracks`` slots.
+
+    Confirmed tracks come first (stable order); if there are more than ``max_tracks`` the ones
+    with the largest information (most certain, least worth planning for) are dropped.
+    """
+    b = belief_from_table(table)
+    info = jnp.trace(jnp.linalg.inv(b.cov), axis1=-2, axis2=-1)
+    key = jnp.where(b.valid, info, jnp.inf)
+    order = jnp.argsort(key, stable=True)[:max_tracks]
+    return Belief(b.mean[order], b.cov[order], b.valid[order])
+
+
+def _heading_of(v):
+    return jnp.arctan2(v[..., 1], v[..., 0])
+
+
+def _optimise_agents(key, state, params, scenario, base_u, agents_order, horizon_scenario):
+    """Algorithm 1 over the agents in ``agents_order`` (a static tuple), returning ``u``."""
+    pl = horizon_scenario.planner
+    n = base_u.shape[0]
+    settings = _de_settings(horizon_scenario, pl.population)
+    u = base_u
+    for i in agents_order:
+        k_i = jax.random.fold_in(key, i)
+        k_samples, k_de = jax.random.split(k_i)
+        table_i = jax.tree.map(lambda a, i=i: a[i], state.tables)
+        belief = planning_belief(table_i, pl.belief_tracks)
+        inputs = PlanInputs(belief, state.agents.pos, params)
+        trajs, scan_keys = draw_samples(k_samples, belief, horizon_scenario)
+        center = _heading_of(u[i])
+        lower, upper = de.polar_bounds(params.v_max[i], 1, heading_center=center)
+
+        def fitness(pop, u=u, i=i, inputs=inputs, trajs=trajs, scan_keys=scan_keys):
+            v = de.polar_to_velocity(pop)[:, 0, :]  # [P, 2]
+            U = jnp.broadcast_to(u, (pop.shape[0], n, 2)).at[:, i, :].set(v)
+            return q_values_from_samples(trajs, scan_keys, inputs, U, horizon_scenario)
+
+        seed = de.velocity_to_polar(u[i][None], heading_center=center)[None, :]
+        res = de.maximize(k_de, fitness, lower, upper, settings, seeds=seed)
+        u = u.at[i].set(de.polar_to_velocity(res.best_x)[0])
+    return u
+
+
+def _base_actions(scenario, state, params):
+    return base_policy_decide(scenario)(None, state, params)
+
+
+def agent_by_agent_decide(scenario: Scenario, *, horizon: int | None = None) -> Policy:
+    """The paper's agent-by-agent rollout (Algorithm 1), horizon ``planner.horizon``."""
+    sc = scenario
+    if horizon is not None:
+        sc = dataclasses.replace(
+            scenario, planner=dataclasses.replace(scenario.planner, horizon=horizon)
+        )
+    n = len(scenario.agents)
+
+    def decide(key: jax.Array, state: FleetState, params: FleetParams) -> jax.Array:
+        base_u = _base_actions(sc, state, params)
+        return _optimise_agents(key, state, params, sc, base_u, tuple(range(n)), sc)
+
+    return decide
+
+
+def greedy_decide(scenario: Scenario) -> Policy:
+    """The paper's greedy baseline: agent-by-agent with horizon 1."""
+    return agent_by_agent_decide(scenario, horizon=1)
+
+
+def all_at_once_decide(scenario: Scenario) -> Policy:
+    """Centralised rollout: one DE over the joint action of all agents, on agent 0's belief."""
+    pl = scenario.planner
+    n = len(scenario.agents)
+    population = pl.all_at_once_population_per_dim * 2 * n
+    settings = _de_settings(scenario, population)
+
+    def decide(key: jax.Array, state: FleetState, params: FleetParams) -> jax.Array:
+        base_u = _base_actions(scenario, state, params)
+        k_samples, k_de = jax.random.split(key)
+        belief = planning_belief(jax.tree.map(lambda a: a[0], state.tables), pl.belief_tracks)
+        inputs = PlanInputs(belief, state.agents.pos, params)
+        trajs, scan_keys = draw_samples(k_samples, belief, scenario)
+        center = _heading_of(base_u)
+        lower, upper = de.polar_bounds(params.v_max, n, heading_center=center)
+
+        def fitness(pop):
+            return q_values_from_samples(
+                trajs, scan_keys, inputs, de.polar_to_velocity(pop), scenario
+            )
+
+        seed = de.velocity_to_polar(base_u, heading_center=center)[None, :]
+        res = de.maximize(k_de, fitness, lower, upper, settings, seeds=seed)
+        return de.polar_to_velocity(res.best_x)
+
+    return decide
+
+
+_POLICIES = {
+    "base": base_policy_decide,
+    "greedy": greedy_decide,
+    "agent-by-agent": agent_by_agent_decide,
+    "all-at-once": all_at_once_decide,
+}
 
 #: Names accepted by :func:`make_policy`.
 POLICY_NAMES = tuple(_POLICIES)

@@ -416,8 +416,8 @@ def scenario_from_dict(
 ) -> Scenario:
     """Build and validate a :class:`~jaxmtt.config.Scenario` from a TOML-shaped dictionary.
 
-    ``None`` values of optional keys (``d0``, ``n_targets``, ``replay_file``, ``birth_cov``,
-    ``all_at_once_population_per_dim``) mean "not set", so ``Scenario.to_dict(resolved=False)``
+    ``None`` values of optional keys (``d0``, ``n_targets``, ``replay_file``, ``birth_cov``)
+    mean "not set", so ``Scenario.to_dict(resolved=False)``
     reads back to an equal scenario.
 
     Args:

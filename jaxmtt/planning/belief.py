@@ -1,0 +1,77 @@
+"""Planning beliefs: Gaussian tracks, their Monte Carlo samples and propagation."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxmtt.models.motion import ncv_matrices
+from jaxmtt.types import CONFIRMED, TrackTable
+from jaxmtt.utils.linalg import symmetrize
+
+if TYPE_CHECKING:
+    from jaxtyping import Array, Bool, Float
+
+    from jaxmtt.config import Scenario
+
+
+class Belief(NamedTuple):
+    """A set of Gaussian target tracks with a validity mask (one planner's picture).
+
+    Attributes:
+        mean: Track means ``[T, 4]``.
+        cov: Track covariances ``[T, 4, 4]``.
+        valid: Which slots hold a track ``[T]``.
+    """
+
+    mean: Float[Array, "T 4"]
+    cov: Float[Array, "T 4 4"]
+    valid: Bool[Array, " T"]
+
+
+def belief_from_table(table: TrackTable) -> Belief:
+    """The CONFIRMED tracks of a (post-consensus) track table as a belief."""
+    return Belief(mean=table.mean, cov=table.cov, valid=table.status == CONFIRMED)
+
+
+def period_model(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, Q)`` of the target model over one control period ``dt * steps_per_epoch``."""
+    return ncv_matrices(scenario.sim.dt * scenario.sim.steps_per_epoch, scenario.target_sigma_a)
+
+
+def sample_trajectories(
+    key: Array,
+    belief: Belief,
+    n_samples: int,
+    horizon: int,
+    F: Float[Array, "4 4"],
+    Q: Float[Array, "4 4"],
+) -> Float[Array, "S N1 T 4"]:
+    """Sample target trajectories from the belief over the horizon.
+
+    ``x(0) ~ N(mean, cov)`` for every track and ``x(k+1) = F x(k) + w``, ``w ~ N(0, Q)``.
+    Invalid slots are sampled too (from their filler Gaussians) and masked by the caller.
+
+    Returns:
+        Samples ``[S, N + 1, T, 4]`` (index 0 = the current time).
+    """
+    dtype = belief.mean.dtype
+    F = jnp.asarray(F, dtype)
+    T = belief.mean.shape[0]
+    k0, kw = jax.random.split(key)
+    L0 = jnp.linalg.cholesky(symmetrize(belief.cov) + 1e-9 * jnp.eye(4, dtype=dtype))
+    LQ = jnp.linalg.cholesky(jnp.asarray(Q, dtype) + 1e-12 * jnp.eye(4, dtype=dtype))
+    x0 = belief.mean + jnp.einsum(
+        "tij,stj->sti", L0, jax.random.normal(k0, (n_samples, T, 4), dtype)
+    )
+    w = jnp.einsum("ij,kstj->ksti", LQ, jax.random.normal(kw, (horizon, n_samples, T, 4), dtype))
+
+    def step(x, wk):
+        x = x @ F.T + wk
+        return x, x
+
+    _, xs = jax.lax.scan(step, x0, w)  # [N, S, T, 4]
+    return jnp.concatenate([x0[None], xs], axis=0).transpose(1, 0, 2, 3)

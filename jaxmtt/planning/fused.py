@@ -1,0 +1,424 @@
+"""The planner's hot path: the ``information``-fidelity Q-value as element-wise array code.
+
+Same maths as :func:`jaxmtt.planning.qvalue.rollout_reference` (see ``docs/planning.md``), laid
+out for speed: every entry of every small matrix is its own array whose **trailing** axis is the
+flattened (candidate x sample) batch ``B = P * S``; agents and tracks are leading axes. Symmetric
+4x4 matrices are 10 entry arrays, 2x2 inverses and the 4x4 SPD inverse (by 2x2 blocks and a Schur
+complement) are closed forms, the paper's ``R^-1 = G diag(1/a, 1/b) G^T / alpha`` is written with
+``cos, sin = dx/d, dy/d``, and the consensus is the precomputed ``A = W^L`` applied by broadcasting.
+XLA then compiles the whole rollout into a few fused element-wise loops over ``B`` — no batched
+tiny matmuls, no LAPACK calls. The horizon loop is unrolled (it is short and static).
+
+A test checks that this equals the reference implementation and an independent numpy loop.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxmtt.planning.belief import period_model
+
+if TYPE_CHECKING:
+    from jaxtyping import Array, Float
+
+    from jaxmtt.config import Scenario
+    from jaxmtt.planning.qvalue import PlanInputs
+
+
+class Sym2(NamedTuple):
+    """Symmetric 2x2 matrix as entry arrays."""
+
+    a: Array  # (0, 0)
+    b: Array  # (0, 1) = (1, 0)
+    d: Array  # (1, 1)
+
+
+class Mat2(NamedTuple):
+    """General 2x2 matrix as entry arrays."""
+
+    a: Array
+    b: Array
+    c: Array
+    d: Array
+
+
+class Sym4(NamedTuple):
+    """Symmetric 4x4 matrix as its position block ``pp``, cross block ``pv`` and velocity ``vv``."""
+
+    pp: Sym2
+    pv: Mat2
+    vv: Sym2
+
+
+def _inv_sym2(m: Sym2) -> Sym2:
+    det = m.a * m.d - m.b * m.b
+    r = 1.0 / det
+    return Sym2(m.d * r, -m.b * r, m.a * r)
+
+
+def _mul(x: Mat2, y: Mat2) -> Mat2:
+    return Mat2(
+        x.a * y.a + x.b * y.c,
+        x.a * y.b + x.b * y.d,
+        x.c * y.a + x.d * y.c,
+        x.c * y.b + x.d * y.d,
+    )
+
+
+def _full(s: Sym2) -> Mat2:
+    return Mat2(s.a, s.b, s.b, s.d)
+
+
+def _t(x: Mat2) -> Mat2:
+    return Mat2(x.a, x.c, x.b, x.d)
+
+
+def _sym_of(x: Mat2) -> Sym2:
+    return Sym2(x.a, 0.5 * (x.b + x.c), x.d)
+
+
+def inv_sym4(m: Sym4) -> Sym4:
+    """Inverse of an SPD 4x4 matrix by blocks: ``S = A - B D^-1 B^T`` (Schur complement)."""
+    d_inv = _inv_sym2(m.vv)
+    K = _mul(m.pv, _full(d_inv))  # B D^-1
+    s = _sym_of(_mul(K, _t(m.pv)))
+    s_inv = _inv_sym2(Sym2(m.pp.a - s.a, m.pp.b - s.b, m.pp.d - s.d))
+    pv = _mul(_full(s_inv), K)  # S^-1 B D^-1
+    vv = _sym_of(_mul(_t(K), pv))  # D^-1 B^T S^-1 B D^-1
+    return Sym4(
+        pp=s_inv,
+        pv=Mat2(-pv.a, -pv.b, -pv.c, -pv.d),
+        vv=Sym2(d_inv.a + vv.a, d_inv.b + vv.b, d_inv.d + vv.d),
+    )
+
+
+def _matvec4(m: Sym4, v: tuple[Array, Array, Array, Array]) -> tuple[Array, Array, Array, Array]:
+    x, y, vx, vy = v
+    return (
+        m.pp.a * x + m.pp.b * y + m.pv.a * vx + m.pv.b * vy,
+        m.pp.b * x + m.pp.d * y + m.pv.c * vx + m.pv.d * vy,
+        m.pv.a * x + m.pv.c * y + m.vv.a * vx + m.vv.b * vy,
+        m.pv.b * x + m.pv.d * y + m.vv.b * vx + m.vv.d * vy,
+    )
+
+
+def _predict_cov(p: Sym4, tau: float, qa: float, qb: float, qc: float) -> Sym4:
+    """``F P F^T + Q`` for ``F = [[I, tau I], [0, I]]`` and the NCV ``Q`` (isotropic blocks)."""
+    pp, pv, vv = p.pp, p.pv, p.vv
+    t2 = tau * tau
+    new_pp = Sym2(
+        pp.a + 2 * tau * pv.a + t2 * vv.a + qa,
+        pp.b + tau * (pv.b + pv.c) + t2 * vv.b,
+        pp.d + 2 * tau * pv.d + t2 * vv.d + qa,
+    )
+    new_pv = Mat2(
+        pv.a + tau * vv.a + qb, pv.b + tau * vv.b, pv.c + tau * vv.b, pv.d + tau * vv.d + qb
+    )
+    new_vv = Sym2(vv.a + qc, vv.b, vv.d + qc)
+    return Sym4(new_pp, new_pv, new_vv)
+
+
+def _sym4_from_dense(m: Float[Array, "... 4 4"]) -> Sym4:
+    def s(i, j):
+        return 0.5 * (m[..., i, j] + m[..., j, i])
+
+    return Sym4(
+        pp=Sym2(m[..., 0, 0], s(0, 1), m[..., 1, 1]),
+        pv=Mat2(m[..., 0, 2], m[..., 0, 3], m[..., 1, 2], m[..., 1, 3]),
+        vv=Sym2(m[..., 2, 2], s(2, 3), m[..., 3, 3]),
+    )
+
+
+def _map(f, *trees):
+    return jax.tree.map(f, *trees)
+
+
+def q_values_fused(
+    trajs: Float[Array, "S N1 T 4"],
+    inputs: PlanInputs,
+    first_actions: Float[Array, "P n 2"],
+    scenario: Scenario,
+) -> Float[Array, " P"]:
+    """Q-values of a population, ``information`` fidelity, element-wise layout (module doc).
+
+    When consensus runs (``L >= 1``) and the communication graph is certainly complete over the
+    whole horizon — the largest distance between agents now, plus ``2 tau N max(v_max)`` (how
+    much closer or farther two agents can get), is within ``d_c`` — every agent's belief is the
+    fleet average after each consensus (``W = 11^T / n`` for both weight rules, ``W^L = W``), and
+    since all agents start from the same planning belief they stay identical. The rollout then
+    carries ONE belief per track (:func:`_q_shared`), in covariance form with the information
+    update by Woodbury (one 2x2 inverse), and one 4x4 inverse per step for the information
+    trace. Otherwise it carries one belief per agent and mixes them with ``W^L``
+    (:func:`_q_per_agent`). Both give the numbers of the reference implementation.
+    """
+    cs, pl = scenario.consensus, scenario.planner
+    if cs.iterations == 0:
+        return _q_per_agent(trajs, inputs, first_actions, scenario)
+    tau = scenario.sim.dt * scenario.sim.steps_per_epoch
+    pos = inputs.agent_pos
+    d = pos[:, None, :] - pos[None, :, :]
+    spread = jnp.sqrt(jnp.max(jnp.sum(d * d, axis=-1)))
+    reach = 2.0 * tau * pl.horizon * jnp.max(inputs.params.v_max)
+    complete = spread + reach <= cs.comm_range
+    return jax.lax.cond(
+        complete,
+        lambda: _q_shared(trajs, inputs, first_actions, scenario),
+        lambda: _q_per_agent(trajs, inputs, first_actions, scenario),
+    )
+
+
+def _setup(trajs, inputs, first_actions, scenario):
+    """Common layout: agents ``[n, B]``, candidates and sampled positions, camera arrays."""
+    P, n = first_actions.shape[0], first_actions.shape[1]
+    S = trajs.shape[0]
+    B = P * S
+    px = jnp.broadcast_to(inputs.agent_pos[:, 0, None], (n, B))
+    py = jnp.broadcast_to(inputs.agent_pos[:, 1, None], (n, B))
+    ux = jnp.repeat(first_actions[:, :, 0].T, S, axis=1)
+    uy = jnp.repeat(first_actions[:, :, 1].T, S, axis=1)
+    ys = jnp.tile(jnp.transpose(trajs[..., :2], (1, 2, 3, 0)), (1, 1, 1, P))  # [N1, T, 2, B]
+    return px, py, ux, uy, ys
+
+
+def _base_action(mx, my, tr_om, px, py, valid, params, tau, sign, dtype):
+    """Base policy of every agent on track positions/information traces ``[n or 1, T, B]``."""
+    T = tr_om.shape[1]
+    v0 = params.v0[:, None]
+    d0 = params.d0[:, None, None]
+    dx, dy = mx - px[:, None, :], my - py[:, None, :]
+    dist = jnp.sqrt(dx * dx + dy * dy)
+    ok = valid & (dist <= d0)
+    big = jnp.asarray(jnp.finfo(dtype).max, dtype)
+    pick = jnp.argmin(jnp.where(ok, tr_om, big), axis=1)  # [n, B]
+    onehot = jnp.arange(T)[None, :, None] == pick[:, None, :]
+    has = jnp.any(ok, axis=1)
+    sdx = jnp.sum(jnp.where(onehot, dx, 0.0), axis=1)
+    sdy = jnp.sum(jnp.where(onehot, dy, 0.0), axis=1)
+    sd = jnp.sqrt(sdx * sdx + sdy * sdy)
+    inv_sd = 1.0 / jnp.where(sd > 0, sd, 1.0)
+    if sign == "paper":
+        speed, sgn = jnp.broadcast_to(v0, sd.shape), -1.0
+    else:
+        speed, sgn = jnp.minimum(v0, sd / tau), 1.0
+    go = has & (sd > 0)
+    return jnp.where(go, sgn * speed * sdx * inv_sd, 0.0), jnp.where(
+        go, sgn * speed * sdy * inv_sd, 0.0
+    )
+
+
+def _move(px, py, ax, ay, v_max, tau):
+    sp = jnp.sqrt(ax * ax + ay * ay)
+    scale = jnp.where(sp > v_max, v_max / jnp.where(sp > 0, sp, 1.0), 1.0)
+    return px + tau * ax * scale, py + tau * ay * scale
+
+
+def _obs_info(yx, yy, px, py, valid, cams, occ):
+    """Information ``J = H^T R^-1 H`` (entries ``[n, T, B]``) of every agent's sighting."""
+    fov = cams.fov[:, None, None]
+    alpha = cams.alpha[:, None, None]
+    r0 = cams.r0[:, None, None]
+    vis = _visible(occ, yx, yy) & valid[0]
+    dx, dy = yx[None] - px[:, None, :], yy[None] - py[:, None, :]
+    half = 0.5 * fov
+    seen = vis[None] & (jnp.abs(dx) <= half) & (jnp.abs(dy) <= half)
+    d = jnp.sqrt(dx * dx + dy * dy)
+    r = jnp.maximum(d, r0)
+    safe = jnp.where(d > 0, d, 1.0)
+    c = jnp.where(d > 0, dx / safe, 1.0)
+    s = jnp.where(d > 0, dy / safe, 0.0)
+    ia = 1.0 / (alpha * 0.1 * r)
+    ib = 1.0 / (alpha * 0.1 * jnp.pi * r)
+    w = jnp.where(seen, 1.0, 0.0)
+    return Sym2(w * (c * c * ia + s * s * ib), w * c * s * (ia - ib), w * (s * s * ia + c * c * ib))
+
+
+def _q_shared(trajs, inputs, first_actions, scenario):
+    """One belief per track (complete graph, see :func:`q_values_fused`)."""
+    belief, params = inputs.belief, inputs.params
+    pl = scenario.planner
+    dtype = belief.mean.dtype
+    S, T = trajs.shape[0], trajs.shape[2]
+    P = first_actions.shape[0]
+    B = P * S
+    tau = scenario.sim.dt * scenario.sim.steps_per_epoch
+    _, Qn = period_model(scenario)
+    qa, qb, qc = float(Qn[0, 0]), float(Qn[0, 2]), float(Qn[2, 2])
+    valid = belief.valid[None, :, None]
+    shape = (T, B)
+    cov = _map(lambda a: jnp.broadcast_to(a[:, None], shape), _sym4_from_dense(belief.cov))
+    mean = tuple(jnp.broadcast_to(belief.mean[:, k, None], shape) for k in range(4))
+    omega = inv_sym4(cov)
+    px, py, ux, uy, ys = _setup(trajs, inputs, first_actions, scenario)
+    v_max = params.v_max[:, None]
+    total = jnp.zeros((B,), dtype)
+    for k in range(pl.horizon):
+        if k == 0:
+            ax, ay = ux, uy
+        else:
+            tr_om = omega.pp.a + omega.pp.d + omega.vv.a + omega.vv.d
+            ax, ay = _base_action(
+                mean[0][None],
+                mean[1][None],
+                tr_om[None],
+                px,
+                py,
+                valid,
+                params,
+                tau,
+                pl.base_policy_sign,
+                dtype,
+            )
+        px, py = _move(px, py, ax, ay, v_max, tau)
+        # predict
+        mean = (mean[0] + tau * mean[2], mean[1] + tau * mean[3], mean[2], mean[3])
+        cov = _predict_cov(cov, tau, qa, qb, qc)
+        omega = inv_sym4(cov)
+        # observe: the consensus average of the agents' information, J = mean_i J_i
+        yx, yy = ys[k + 1, :, 0, :], ys[k + 1, :, 1, :]
+        Ji = _obs_info(yx, yy, px, py, valid, params.cams, params.occ)
+        J = Sym2(*(jnp.mean(e, axis=0) for e in Ji))
+        omega = omega._replace(pp=Sym2(omega.pp.a + J.a, omega.pp.b + J.b, omega.pp.d + J.d))
+        # covariance by Woodbury: P+ = P - P H^T J (I + P_pp J)^-1 H P, mean by the gain
+        # K = P+ H^T J: x+ = x + K (y - x_pos)
+        M = Mat2(
+            1.0 + cov.pp.a * J.a + cov.pp.b * J.b,
+            cov.pp.a * J.b + cov.pp.b * J.d,
+            cov.pp.b * J.a + cov.pp.d * J.b,
+            1.0 + cov.pp.b * J.b + cov.pp.d * J.d,
+        )
+        det = M.a * M.d - M.b * M.c
+        Minv = Mat2(M.d / det, -M.b / det, -M.c / det, M.a / det)
+        JM = _mul(_full(J), Minv)  # J (I + P_pp J)^-1, symmetric in exact arithmetic
+        # columns of P H^T: rows p (pp) and v (pv^T)
+        Cp = _full(cov.pp)
+        Cv = _t(cov.pv)
+        G_p = _mul(Cp, JM)
+        G_v = _mul(Cv, JM)
+        new_pp = _sym_of(_mul(G_p, Cp))
+        new_pv = _mul(G_p, cov.pv)
+        new_vv = _sym_of(_mul(G_v, cov.pv))
+        cov = Sym4(
+            Sym2(cov.pp.a - new_pp.a, cov.pp.b - new_pp.b, cov.pp.d - new_pp.d),
+            Mat2(*(a - b for a, b in zip(cov.pv, new_pv, strict=True))),
+            Sym2(cov.vv.a - new_vv.a, cov.vv.b - new_vv.b, cov.vv.d - new_vv.d),
+        )
+        rx, ry = yx - mean[0], yy - mean[1]
+        # gain rows: [P+ H^T J] = G (I + ...)-consistent form: K = P- H^T J (I + P_pp J)^-1
+        mean = (
+            mean[0] + G_p.a * rx + G_p.b * ry,
+            mean[1] + G_p.c * rx + G_p.d * ry,
+            mean[2] + G_v.a * rx + G_v.b * ry,
+            mean[3] + G_v.c * rx + G_v.d * ry,
+        )
+        if pl.reward == "info_trace":
+            per = omega.pp.a + omega.pp.d + omega.vv.a + omega.vv.d
+        else:
+            per = -(cov.pp.a + cov.pp.d)
+        total = total + jnp.sum(jnp.where(valid[0], per, 0.0), axis=0)
+    return jnp.mean(total.reshape(P, S), axis=1)
+
+
+def _q_per_agent(
+    trajs: Float[Array, "S N1 T 4"],
+    inputs: PlanInputs,
+    first_actions: Float[Array, "P n 2"],
+    scenario: Scenario,
+) -> Float[Array, " P"]:
+    """One belief per agent, mixed by ``W^L`` (any graph)."""
+    belief, params = inputs.belief, inputs.params
+    pl, cs = scenario.planner, scenario.consensus
+    dtype = belief.mean.dtype
+    S, T = trajs.shape[0], trajs.shape[2]
+    P, n = first_actions.shape[0], first_actions.shape[1]
+    B = P * S
+    tau = scenario.sim.dt * scenario.sim.steps_per_epoch
+    _, Qn = period_model(scenario)
+    qa, qb, qc = float(Qn[0, 0]), float(Qn[0, 2]), float(Qn[2, 2])
+    valid = belief.valid[None, :, None]  # [1, T, 1]
+    shape = (n, T, B)
+    cov = _map(lambda a: jnp.broadcast_to(a[None, :, None], shape), _sym4_from_dense(belief.cov))
+    mean0 = tuple(belief.mean[None, :, k, None] for k in range(4))
+    omega = inv_sym4(cov)
+    q = tuple(jnp.broadcast_to(e, shape) for e in _matvec4(omega, mean0))
+    px, py, ux, uy, ys = _setup(trajs, inputs, first_actions, scenario)
+    v_max = params.v_max[:, None]
+    total = jnp.zeros((B,), dtype)
+    eye = jnp.eye(n, dtype=dtype)[:, :, None]
+    for k in range(pl.horizon):
+        mean = _matvec4(cov, q)
+        if k == 0:
+            ax, ay = ux, uy
+        else:
+            tr_om = omega.pp.a + omega.pp.d + omega.vv.a + omega.vv.d
+            ax, ay = _base_action(
+                mean[0], mean[1], tr_om, px, py, valid, params, tau, pl.base_policy_sign, dtype
+            )
+        px, py = _move(px, py, ax, ay, v_max, tau)
+        # predict (covariance form) and back to information form
+        mean = (mean[0] + tau * mean[2], mean[1] + tau * mean[3], mean[2], mean[3])
+        omega = inv_sym4(_predict_cov(cov, tau, qa, qb, qc))
+        q = _matvec4(omega, mean)
+        # observe the sampled targets
+        yx, yy = ys[k + 1, :, 0, :], ys[k + 1, :, 1, :]
+        J = _obs_info(yx, yy, px, py, valid, params.cams, params.occ)
+        zx, zy = yx[None], yy[None]
+        omega = omega._replace(pp=Sym2(omega.pp.a + J.a, omega.pp.b + J.b, omega.pp.d + J.d))
+        q = (q[0] + J.a * zx + J.b * zy, q[1] + J.b * zx + J.d * zy, q[2], q[3])
+        # consensus: A = W^L from the proximity graph, applied to every entry
+        if cs.iterations > 0:
+            A = _consensus_power(px, py, cs.comm_range, cs.weights, cs.iterations, eye)
+
+            def mix(e, A=A):
+                return jnp.sum(A[:, :, None, :] * e[None, :, :, :], axis=1)
+
+            omega = _map(mix, omega)
+            q = tuple(mix(e) for e in q)
+        cov = inv_sym4(omega)
+        if pl.reward == "info_trace":
+            per = omega.pp.a + omega.pp.d + omega.vv.a + omega.vv.d
+        else:
+            per = -(cov.pp.a + cov.pp.d)
+        total = total + jnp.mean(jnp.sum(jnp.where(valid, per, 0.0), axis=1), axis=0)
+    return jnp.mean(total.reshape(P, S), axis=1)
+
+
+def _visible(occ, yx: Array, yy: Array) -> Array:
+    """Not inside any occluding rectangle or polygon (element-wise over ``[T, B]``)."""
+    out = jnp.ones(yx.shape, bool)
+    rects = occ.rects.astype(yx.dtype)
+    for i in range(rects.shape[0]):
+        x0, x1, y0, y1 = rects[i, 0], rects[i, 1], rects[i, 2], rects[i, 3]
+        out = out & ~((yx >= x0) & (yx <= x1) & (yy >= y0) & (yy <= y1))
+    polys = occ.polys.astype(yx.dtype)
+    for i in range(polys.shape[0]):
+        vx, vy = polys[i, :, 0], polys[i, :, 1]
+        wx, wy = jnp.roll(vx, 1), jnp.roll(vy, 1)
+        inside = jnp.zeros(yx.shape, bool)
+        for e in range(polys.shape[1]):
+            straddles = (vy[e] > yy) != (wy[e] > yy)
+            denom = jnp.where(straddles, wy[e] - vy[e], 1.0)
+            x_cross = vx[e] + (yy - vy[e]) * (wx[e] - vx[e]) / denom
+            inside = inside ^ (straddles & (yx < x_cross))
+        out = out & ~inside
+    return out
+
+
+def _consensus_power(px, py, comm_range: float, kind: str, iterations: int, eye) -> Array:
+    """``W^L`` per batch member, ``[n, n, B]`` (same rules as ``consensus_weights``)."""
+    dx = px[:, None, :] - px[None, :, :]
+    dy = py[:, None, :] - py[None, :, :]
+    adj = (dx * dx + dy * dy <= comm_range * comm_range) & (eye == 0)
+    deg = jnp.sum(adj, axis=1).astype(px.dtype)  # [n, B]
+    if kind == "paper":
+        W = jnp.where(adj | (eye > 0), 1.0 / (1.0 + deg[:, None, :]), 0.0)
+    else:
+        m = 1.0 / (1.0 + jnp.maximum(deg[:, None, :], deg[None, :, :]))
+        off = jnp.where(adj, m, 0.0)
+        W = off + eye * (1.0 - jnp.sum(off, axis=1))[:, None, :]
+    A = W
+    for _ in range(iterations - 1):
+        A = jnp.sum(W[:, :, None, :] * A[None, :, :, :], axis=1)
+    return A

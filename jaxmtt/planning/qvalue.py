@@ -1,0 +1,293 @@
+"""Q-values of candidate joint first actions (see ``docs/planning.md`` for the formula).
+
+Two implementations of the ``information`` fidelity compute the same numbers:
+
+* :func:`rollout_reference` — one candidate, one sample, written with ordinary small-matrix
+  algebra (``jnp.linalg``) and vmapped over samples and candidates: the readable reference;
+* :mod:`jaxmtt.planning.fused` — the hot path: the same maths with every matrix entry a separate
+  array whose trailing axis is the (candidate x sample) batch, so XLA compiles it to element-wise
+  loops (no tiny batched matmuls or LAPACK calls).
+
+The ``tracker`` fidelity (:func:`rollout_tracker`) replays the closed loop's own tracker and
+consensus on noisy imagined scans.
+
+:func:`q_values` is the public entry: one call evaluates a whole population of candidates over
+all samples; jit it (or a function around it) at the call site.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import TYPE_CHECKING, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxmtt.consensus import consensus, consensus_weights, proximity_graph
+from jaxmtt.filters.jpda import gate_threshold
+from jaxmtt.filters.kalman import predict
+from jaxmtt.fleet import FleetParams
+from jaxmtt.models.motion import H_POS, clip_speed
+from jaxmtt.planning.base_policy import base_policy, base_velocity
+from jaxmtt.planning.belief import Belief, period_model, sample_trajectories
+from jaxmtt.sensors.camera import in_fov, measure, noise_cov
+from jaxmtt.tracks.tracker import tracker_step
+from jaxmtt.types import CONFIRMED, TrackTable
+from jaxmtt.utils.linalg import inv2x2, psd_inv, symmetrize
+from jaxmtt.world.occlusion import occluded_batch
+
+if TYPE_CHECKING:
+    from jaxtyping import Array, Float
+
+    from jaxmtt.config import Scenario
+
+
+class PlanInputs(NamedTuple):
+    """What a Q-value needs besides the candidates: the belief, the fleet and the world.
+
+    Attributes:
+        belief: The planning belief (Gaussian tracks).
+        agent_pos: Current agent positions ``[n, 2]``.
+        params: Fleet and world parameters.
+    """
+
+    belief: Belief
+    agent_pos: Float[Array, "n 2"]
+    params: FleetParams
+
+
+def consensus_matrix(
+    pos: Float[Array, "n 2"], comm_range: float, weights: str, iterations: int
+) -> Float[Array, "n n"]:
+    """``W^L`` for the proximity graph of ``pos`` (identity for ``L = 0``)."""
+    n = pos.shape[0]
+    A = jnp.eye(n, dtype=pos.dtype)
+    if iterations == 0:
+        return A
+    W = consensus_weights(proximity_graph(pos, comm_range), weights).astype(pos.dtype)
+    for _ in range(iterations):
+        A = W @ A
+    return A
+
+
+def _reward(omega: Float[Array, "n T 4 4"], valid, kind: str) -> Float[Array, ""]:
+    if kind == "info_trace":
+        per = jnp.trace(omega, axis1=-2, axis2=-1)
+    else:
+        cov = jax.vmap(jax.vmap(psd_inv))(omega)
+        per = -(cov[..., 0, 0] + cov[..., 1, 1])
+    return jnp.mean(jnp.sum(jnp.where(valid[None, :], per, 0.0), axis=-1))
+
+
+def rollout_reference(
+    first_action: Float[Array, "n 2"],
+    traj: Float[Array, "N1 T 4"],
+    inputs: PlanInputs,
+    scenario: Scenario,
+) -> Float[Array, ""]:
+    """Sum of rewards of one imagined rollout, ``information`` fidelity (reference maths)."""
+    belief, params = inputs.belief, inputs.params
+    dtype = belief.mean.dtype
+    pl, cs = scenario.planner, scenario.consensus
+    tau = scenario.sim.dt * scenario.sim.steps_per_epoch
+    Fn, Qn = period_model(scenario)
+    F, Q = jnp.asarray(Fn, dtype), jnp.asarray(Qn, dtype)
+    H = jnp.asarray(H_POS, dtype)
+    n = inputs.agent_pos.shape[0]
+    valid = belief.valid
+    omega0 = jax.vmap(psd_inv)(belief.cov)
+    q0 = jnp.einsum("tij,tj->ti", omega0, belief.mean)
+    omega = jnp.broadcast_to(omega0, (n, *omega0.shape))
+    q = jnp.broadcast_to(q0, (n, *q0.shape))
+
+    def step(carry, k):
+        pos, omega, q = carry
+        cov = jax.vmap(jax.vmap(psd_inv))(omega)
+        mean = jnp.einsum("ntij,ntj->nti", cov, q)
+        base = jax.vmap(
+            partial(base_velocity, period=tau, sign=pl.base_policy_sign),
+            in_axes=(0, 0, 0, None),
+        )(
+            pos,
+            mean[..., :2],
+            jnp.trace(omega, axis1=-2, axis2=-1),
+            valid,
+            v0=params.v0,
+            d0=params.d0,
+        )
+        act = jnp.where(k == 0, first_action, base)
+        act = jax.vmap(clip_speed)(act, params.v_max)
+        pos = pos + tau * act
+        mean, cov = jax.vmap(
+            jax.vmap(predict, in_axes=(0, 0, None, None)), in_axes=(0, 0, None, None)
+        )(mean, cov, F, Q)
+        omega = jax.vmap(jax.vmap(psd_inv))(cov)
+        q = jnp.einsum("ntij,ntj->nti", omega, mean)
+        y = traj[k + 1, :, :2]
+        vis = valid & ~occluded_batch(params.occ, y)
+
+        def observe(p_i, fov, alpha, r0):
+            seen = vis & in_fov(p_i, y, fov)
+            R = jax.vmap(noise_cov, in_axes=(None, 0, None, None))(p_i, y, alpha, r0)
+            Rinv = inv2x2(R)
+            J = jnp.einsum("ki,tkl,lj->tij", H, Rinv, H)
+            g = jnp.einsum("ki,tkl,tl->ti", H, Rinv, y)
+            return jnp.where(seen[:, None, None], J, 0.0), jnp.where(seen[:, None], g, 0.0)
+
+        J, g = jax.vmap(observe)(pos, params.cams.fov, params.cams.alpha, params.cams.r0)
+        omega, q = omega + J, q + g
+        A = consensus_matrix(pos, cs.comm_range, cs.weights, cs.iterations)
+        omega = symmetrize(jnp.einsum("ij,jtab->itab", A, omega))
+        q = jnp.einsum("ij,jta->ita", A, q)
+        return (pos, omega, q), _reward(omega, valid, pl.reward)
+
+    _, rewards = jax.lax.scan(step, (inputs.agent_pos, omega, q), jnp.arange(pl.horizon))
+    return jnp.sum(rewards)
+
+
+def _table_from_belief(belief: Belief, window: int) -> TrackTable:
+    T = belief.mean.shape[0]
+    return TrackTable(
+        mean=belief.mean,
+        cov=belief.cov,
+        status=jnp.where(belief.valid, CONFIRMED, 0).astype(jnp.int32),
+        history=jnp.broadcast_to(belief.valid[:, None], (T, window)),
+        n_counted=jnp.where(belief.valid, window, 0).astype(jnp.int32),
+        label=jnp.where(belief.valid, jnp.arange(T), -1).astype(jnp.int32),
+    )
+
+
+def rollout_tracker(
+    first_action: Float[Array, "n 2"],
+    traj: Float[Array, "N1 T 4"],
+    key: Array,
+    inputs: PlanInputs,
+    scenario: Scenario,
+) -> Float[Array, ""]:
+    """Sum of rewards of one imagined rollout, ``tracker`` fidelity (the closed loop's code).
+
+    ``key`` drives the imagined scans; pass the same key for every candidate of a sample.
+    """
+    belief, params = inputs.belief, inputs.params
+    dtype = belief.mean.dtype
+    pl, cs, tr, sim = scenario.planner, scenario.consensus, scenario.tracker, scenario.sim
+    tau = sim.dt * sim.steps_per_epoch
+    Fn, Qn = period_model(scenario)
+    F, Q = jnp.asarray(Fn, dtype), jnp.asarray(Qn, dtype)
+    n = inputs.agent_pos.shape[0]
+    T = belief.mean.shape[0]
+    if T > tr.max_tracks:
+        raise ValueError(f"belief has {T} slots; tracker.max_tracks = {tr.max_tracks} is smaller")
+    table = _table_from_belief(belief, tr.window)
+    tables = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *a.shape)), table)
+    next_label = jnp.full((n,), T, jnp.int32)
+
+    def step(carry, xs):
+        pos, tables, next_label = carry
+        k, kk = xs
+        base = jax.vmap(partial(base_policy, period=tau, sign=pl.base_policy_sign))(
+            pos, tables, v0=params.v0, d0=params.d0
+        )
+        act = jnp.where(k == 0, first_action, base)
+        act = jax.vmap(clip_speed)(act, params.v_max)
+        pos = pos + tau * act
+        y = traj[k + 1, :, :2]
+        vis = belief.valid & ~occluded_batch(params.occ, y)
+        scans, _, _ = jax.vmap(
+            partial(
+                measure,
+                p_d=sim.p_d,
+                max_meas=tr.max_meas,
+                noise_scale=sim.noise_scale,
+                clutter_rate=sim.clutter_rate,
+            ),
+            in_axes=(0, 0, None, None, 0),
+        )(jax.random.split(kk, n), pos, y, vis, params.cams)
+        tables, next_label, _ = jax.vmap(
+            partial(tracker_step, n_agents=n, cfg=tr), in_axes=(0, 0, 0, 0, 0, None, None, None)
+        )(tables, next_label, scans, pos, params.cams, params.occ, F, Q, agent_id=jnp.arange(n))
+        if cs.iterations > 0:
+            tables = consensus(
+                tables,
+                proximity_graph(pos, cs.comm_range),
+                iterations=cs.iterations,
+                weights=cs.weights,
+                gate=gate_threshold(cs.gate_prob, dim=2),
+                tentative_blocks_adoption=True,
+            )
+        omega = jax.vmap(jax.vmap(psd_inv))(tables.cov)
+        conf = tables.status == CONFIRMED
+        if pl.reward == "info_trace":
+            per = jnp.trace(omega, axis1=-2, axis2=-1)
+        else:
+            per = -(tables.cov[..., 0, 0] + tables.cov[..., 1, 1])
+        r = jnp.mean(jnp.sum(jnp.where(conf, per, 0.0), axis=-1))
+        return (pos, tables, next_label), r
+
+    keys = jax.random.split(key, pl.horizon)
+    _, rewards = jax.lax.scan(
+        step, (inputs.agent_pos, tables, next_label), (jnp.arange(pl.horizon), keys)
+    )
+    return jnp.sum(rewards)
+
+
+def q_values_from_samples(
+    trajs: Float[Array, "S N1 T 4"],
+    scan_keys: Array | None,
+    inputs: PlanInputs,
+    first_actions: Float[Array, "P n 2"],
+    scenario: Scenario,
+    *,
+    impl: str = "fused",
+) -> Float[Array, " P"]:
+    """Q-values of a population for given sampled trajectories (mean over samples)."""
+    fid = scenario.planner.fidelity
+    if fid == "tracker":
+        if scan_keys is None:
+            raise ValueError("the tracker fidelity needs scan_keys (one key per sample)")
+        one = jax.vmap(
+            lambda u, tr, kk: rollout_tracker(u, tr, kk, inputs, scenario), in_axes=(None, 0, 0)
+        )
+        return jax.vmap(lambda u: jnp.mean(one(u, trajs, scan_keys)))(first_actions)
+    if impl == "reference":
+        one = jax.vmap(lambda u, tr: rollout_reference(u, tr, inputs, scenario), in_axes=(None, 0))
+        return jax.vmap(lambda u: jnp.mean(one(u, trajs)))(first_actions)
+    if impl == "fused":
+        from jaxmtt.planning.fused import q_values_fused
+
+        return q_values_fused(trajs, inputs, first_actions, scenario)
+    raise ValueError(f"impl = {impl!r} is not known: choose 'fused' or 'reference'")
+
+
+def draw_samples(key: Array, belief: Belief, scenario: Scenario) -> tuple[Array, Array]:
+    """The trajectories and scan keys of one decision (shared by all its candidates)."""
+    pl = scenario.planner
+    k_traj, k_scan = jax.random.split(key)
+    F, Q = period_model(scenario)
+    trajs = sample_trajectories(k_traj, belief, pl.samples, pl.horizon, F, Q)
+    return trajs, jax.random.split(k_scan, pl.samples)
+
+
+def q_values(
+    key: Array,
+    inputs: PlanInputs,
+    first_actions: Float[Array, "P n 2"],
+    scenario: Scenario,
+    *,
+    impl: str = "fused",
+) -> Float[Array, " P"]:
+    """Q-values of a population of joint first actions: one call for all candidates and samples.
+
+    Args:
+        key: Key of the decision's samples (the same key gives the same samples for any
+            population: common random numbers).
+        inputs: Belief, agent positions and fleet parameters.
+        first_actions: Candidate joint first actions (velocities) ``[P, n, 2]``.
+        scenario: Static configuration (planner horizon, samples, reward, fidelity, consensus).
+        impl: ``"fused"`` (fast) or ``"reference"`` for the ``information`` fidelity.
+
+    Returns:
+        ``Q[P]``: the sum of the horizon's rewards averaged over the samples.
+    """
+    trajs, scan_keys = draw_samples(key, inputs.belief, scenario)
+    return q_values_from_samples(trajs, scan_keys, inputs, first_actions, scenario, impl=impl)
