@@ -155,6 +155,8 @@ def test_settings_defaults_and_hashable():
     assert (s.strategy, s.bounds_mode, s.dither) == ("rand1bin", "reflect", None)
     assert hash(s) == hash(DESettings(F=0.8)) and s == DESettings(F=0.8)
     assert isinstance(DESettings(F=1).F, float)
+    assert DESettings(population=np.int64(16)) == DESettings(population=16)
+    assert type(DESettings(population=np.int64(16)).population) is int
     assert DESettings(dither=[0.5, 1]).dither == (0.5, 1.0)
     assert DESettings(population=4, generations=0, F=2.0, CR=0.0).CR == 0.0
     with pytest.raises(AttributeError):
@@ -562,7 +564,7 @@ def test_seed_at_optimum_is_best_from_generation_zero():
     lo, hi = box(3)
     s = DESettings(population=8, generations=10)
     run = jax.jit(lambda k, seeds: de.minimize_with_history(k, fn, lo, hi, s, seeds=seeds))
-    seeds = jnp.stack([c, jnp.zeros(3)])
+    seeds = jnp.stack([c, jnp.zeros(3, jnp.float32)])
     final, hist = run(jax.random.key(0), seeds)
     assert hist.best_f[0] == fn(c[None])[0] == 0.0
     np.testing.assert_array_equal(hist.population[0, :2], seeds)

@@ -35,6 +35,7 @@ The planner's actions are parameterised in polar form, ``(speed, heading)`` per 
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
@@ -72,11 +73,15 @@ __all__ = [
 
 
 def _is_int(value: object) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 def _is_real(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    return (
+        isinstance(value, numbers.Real)
+        and not isinstance(value, bool)
+        and math.isfinite(float(value))
+    )
 
 
 @dataclass(frozen=True)
@@ -112,11 +117,13 @@ class DESettings:
                 f"DESettings.population = {self.population!r} is not allowed: "
                 "an integer >= 4 is required"
             )
+        object.__setattr__(self, "population", int(self.population))
         if not _is_int(self.generations) or self.generations < 0:
             raise ValueError(
                 f"DESettings.generations = {self.generations!r} is not allowed: "
                 "an integer >= 0 is required"
             )
+        object.__setattr__(self, "generations", int(self.generations))
         if not _is_real(self.F) or not 0.0 < self.F <= 2.0:
             raise ValueError(f"DESettings.F = {self.F!r} is not allowed: F must lie in (0, 2]")
         object.__setattr__(self, "F", float(self.F))

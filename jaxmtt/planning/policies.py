@@ -80,31 +80,41 @@ def _heading_of(v):
     return jnp.arctan2(v[..., 1], v[..., 0])
 
 
-def _optimise_agents(key, state, params, scenario, base_u, agents_order, horizon_scenario):
-    """Algorithm 1 over the agents in ``agents_order`` (a static tuple), returning ``u``."""
-    pl = horizon_scenario.planner
+def optimise_agents(key, state, params, scenario, base_u):
+    """Algorithm 1: optimise each agent's action in turn, the others fixed.
+
+    Returns:
+        ``(u, q_before, q_after)``: the joint action, and for each agent ``i`` the Q-value (on
+        agent ``i``'s belief and samples) of the joint action before and after its turn.
+        ``q_after >= q_before`` because the action before the turn seeds the population and
+        the best member is kept.
+    """
+    pl = scenario.planner
     n = base_u.shape[0]
-    settings = _de_settings(horizon_scenario, pl.population)
+    settings = _de_settings(scenario, pl.population)
     u = base_u
-    for i in agents_order:
+    q_before, q_after = [], []
+    for i in range(n):
         k_i = jax.random.fold_in(key, i)
         k_samples, k_de = jax.random.split(k_i)
         table_i = jax.tree.map(lambda a, i=i: a[i], state.tables)
         belief = planning_belief(table_i, pl.belief_tracks)
         inputs = PlanInputs(belief, state.agents.pos, params)
-        trajs, scan_keys = draw_samples(k_samples, belief, horizon_scenario)
+        trajs, scan_keys = draw_samples(k_samples, belief, scenario)
         center = _heading_of(u[i])
         lower, upper = de.polar_bounds(params.v_max[i], 1, heading_center=center)
 
         def fitness(pop, u=u, i=i, inputs=inputs, trajs=trajs, scan_keys=scan_keys):
             v = de.polar_to_velocity(pop)[:, 0, :]  # [P, 2]
             U = jnp.broadcast_to(u, (pop.shape[0], n, 2)).at[:, i, :].set(v)
-            return q_values_from_samples(trajs, scan_keys, inputs, U, horizon_scenario)
+            return q_values_from_samples(trajs, scan_keys, inputs, U, scenario)
 
         seed = de.velocity_to_polar(u[i][None], heading_center=center)[None, :]
         res = de.maximize(k_de, fitness, lower, upper, settings, seeds=seed)
+        q_before.append(fitness(seed)[0])
+        q_after.append(res.best_f)
         u = u.at[i].set(de.polar_to_velocity(res.best_x)[0])
-    return u
+    return u, jnp.stack(q_before), jnp.stack(q_after)
 
 
 def _base_actions(scenario, state, params):
@@ -118,11 +128,10 @@ def agent_by_agent_decide(scenario: Scenario, *, horizon: int | None = None) -> 
         sc = dataclasses.replace(
             scenario, planner=dataclasses.replace(scenario.planner, horizon=horizon)
         )
-    n = len(scenario.agents)
 
     def decide(key: jax.Array, state: FleetState, params: FleetParams) -> jax.Array:
         base_u = _base_actions(sc, state, params)
-        return _optimise_agents(key, state, params, sc, base_u, tuple(range(n)), sc)
+        return optimise_agents(key, state, params, sc, base_u)[0]
 
     return decide
 
@@ -140,6 +149,9 @@ def all_at_once_decide(scenario: Scenario) -> Policy:
     settings = _de_settings(scenario, population)
 
     def decide(key: jax.Array, state: FleetState, params: FleetParams) -> jax.Array:
+        return optimise_joint(key, state, params)[0]
+
+    def optimise_joint(key: jax.Array, state: FleetState, params: FleetParams):
         base_u = _base_actions(scenario, state, params)
         k_samples, k_de = jax.random.split(key)
         belief = planning_belief(jax.tree.map(lambda a: a[0], state.tables), pl.belief_tracks)
@@ -155,8 +167,9 @@ def all_at_once_decide(scenario: Scenario) -> Policy:
 
         seed = de.velocity_to_polar(base_u, heading_center=center)[None, :]
         res = de.maximize(k_de, fitness, lower, upper, settings, seeds=seed)
-        return de.polar_to_velocity(res.best_x)
+        return de.polar_to_velocity(res.best_x), fitness(seed)[0], res.best_f
 
+    decide.optimise = optimise_joint  # (u, q_base, q_best) for tests and diagnostics
     return decide
 
 

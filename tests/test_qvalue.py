@@ -1,0 +1,361 @@
+"""Tests of jaxmtt.planning.qvalue: the Q-value of ``docs/planning.md`` against a numpy loop.
+
+The reference (``tests/_numpy_qvalue.py``) is a plain-numpy loop over candidates, samples,
+horizon steps, agents and tracks written from the spec, with its own camera noise, FoV,
+occlusion, proximity graph, consensus weights, base policy and NCV model.
+
+The world is the built-in ``parking`` scenario (3 heterogeneous agents, vegetation rectangles)
+shrunk to ``P = 3`` candidates, ``S = 4`` samples and a horizon of 3, with a 4-slot belief: one
+invalid slot (a filler that sits on top of agent 1, so that a masking bug changes the numbers),
+one track under the vegetation rectangle ``y in [17, 23]`` that candidate 1 flies agent 0 over,
+and a communication range of 22 m for which the fleet's graph is a path (0 - 1 - 2), not complete.
+
+The ``information`` comparisons run eagerly (``jax.disable_jit()``, from conftest) in float64;
+one eager call of a new shape costs about 20 s of per-primitive compilation, the later ones a
+fraction of a second, so every eager case shares one shape. The tracker fidelity and the
+compiled entry point are ``@pytest.mark.jitted``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import math
+
+import _numpy_qvalue as ref
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxmtt.fleet import fleet_params
+from jaxmtt.planning.belief import Belief, period_model, sample_trajectories
+from jaxmtt.planning.qvalue import (
+    PlanInputs,
+    consensus_matrix,
+    q_values,
+    q_values_from_samples,
+    rollout_tracker,
+)
+from jaxmtt.world.scenario_io import load_scenario
+
+BASE = load_scenario("parking")
+S, N = 4, 3  # samples, horizon
+START = np.array([a.start for a in BASE.agents])  # (25, 10), (20, 31), (10, 50)
+
+#: Belief slots: 0 near agent 0; 1 INVALID filler on agent 1 (huge covariance: the base policy
+#: would pick it and the camera would see it if the mask were ignored); 2 under the vegetation
+#: rectangle (10..65, 17..23); 3 near agent 1 (inside the test polygon when one is added).
+MEAN = np.array(
+    [
+        [27.0, 5.0, 1.0, 1.0],
+        [20.0, 31.0, 0.0, 0.0],
+        [30.0, 20.0, 0.5, 0.0],
+        [22.0, 35.0, -1.0, 0.5],
+    ]
+)
+VALID = np.array([True, False, True, True])
+
+
+def _cov() -> np.ndarray:
+    rng = np.random.default_rng(7)
+    scales = np.array([[4.0, 4.0, 1.0, 1.0], [100, 100, 100, 100], [1.0, 0.5, 0.3, 0.3]])
+    scales = np.concatenate([scales, [[6.0, 3.0, 2.0, 1.0]]])
+    out = []
+    for s in scales:
+        A = rng.normal(size=(4, 4)) * 0.3
+        out.append(np.diag(s) + A @ A.T)  # correlated, SPD
+    return np.array(out)
+
+
+COV = _cov()
+
+#: Candidate joint first actions [P, n, 2]: hover; agent 0 north over the vegetation (its FoV
+#: then covers the occluded track 2); a too-fast command for agent 0 (norm 11.3, clipped to 5).
+U = np.array(
+    [
+        [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]],
+        [[0.0, 5.0], [3.0, 0.0], [0.0, -4.0]],
+        [[8.0, 8.0], [-1.0, 2.0], [2.0, -2.0]],
+    ]
+)
+
+#: A non-convex occluding polygon around track 3 (notch vertex at (22, 35)).
+POLY = ((17.0, 31.0), (26.0, 31.0), (26.0, 40.0), (22.0, 35.0), (17.0, 40.0))
+
+
+def make_scenario(
+    *,
+    reward="info_trace",
+    weights="paper",
+    iterations=5,
+    comm_range=200.0,
+    sign="toward",
+    polygons=(),
+    fidelity="information",
+    sim=None,
+    tracker=None,
+):
+    pl = dataclasses.replace(
+        BASE.planner,
+        samples=S,
+        horizon=N,
+        reward=reward,
+        fidelity=fidelity,
+        base_policy_sign=sign,
+    )
+    cs = dataclasses.replace(
+        BASE.consensus, comm_range=comm_range, iterations=iterations, weights=weights
+    )
+    return dataclasses.replace(
+        BASE,
+        planner=pl,
+        consensus=cs,
+        map=dataclasses.replace(BASE.map, polygons=polygons),
+        sim=dataclasses.replace(BASE.sim, **(sim or {})),
+        tracker=dataclasses.replace(BASE.tracker, **(tracker or {})),
+    )
+
+
+def numpy_trajectories(seed: int, n_samples: int = S, horizon: int = N) -> np.ndarray:
+    """Samples [S, N + 1, T, 4] drawn with numpy (x(0) ~ N(m, P), x(k+1) = F x(k) + w)."""
+    rng = np.random.default_rng(seed)
+    F, Q = ref.ncv(BASE.sim.dt * BASE.sim.steps_per_epoch, BASE.target_sigma_a)
+    LQ = np.linalg.cholesky(Q)
+    out = np.zeros((n_samples, horizon + 1, len(MEAN), 4))
+    for s in range(n_samples):
+        for t in range(len(MEAN)):
+            x = MEAN[t] + np.linalg.cholesky(COV[t]) @ rng.normal(size=4)
+            out[s, 0, t] = x
+            for k in range(horizon):
+                x = F @ x + LQ @ rng.normal(size=4)
+                out[s, k + 1, t] = x
+    return out
+
+
+TRAJS = numpy_trajectories(0)
+
+
+def plan_inputs(scenario, dtype=jnp.float64) -> PlanInputs:
+    belief = Belief(jnp.asarray(MEAN, dtype), jnp.asarray(COV, dtype), jnp.asarray(VALID))
+    return PlanInputs(belief, jnp.asarray(START, dtype), fleet_params(scenario, dtype))
+
+
+def numpy_q(scenario, trajs=TRAJS, candidates=U) -> np.ndarray:
+    return ref.q_values(trajs, MEAN, COV, VALID, START, candidates, scenario)
+
+
+# (reward, weights, L, comm_range, sign, polygons)
+_CFGS = [
+    ("paper", 5, 200.0),
+    ("paper", 5, 22.0),
+    ("metropolis", 5, 200.0),
+    ("metropolis", 5, 22.0),
+    ("paper", 0, 22.0),
+]
+CASES = [(r, w, L, d, "toward", ()) for r in ("info_trace", "pos_cov_trace") for w, L, d in _CFGS]
+CASES += [
+    ("info_trace", "metropolis", 5, 22.0, "paper", (POLY,)),
+    ("pos_cov_trace", "paper", 5, 30.0, "paper", (POLY,)),
+]
+CASE_IDS = [f"{r}-{w}-L{L}-dc{d:g}-{s}{'-poly' if p else ''}" for r, w, L, d, s, p in CASES]
+
+
+def _case_scenario(case):
+    reward, weights, L, d_c, sign, polys = case
+    return make_scenario(
+        reward=reward, weights=weights, iterations=L, comm_range=d_c, sign=sign, polygons=polys
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# the test world is what it claims to be
+# ---------------------------------------------------------------------------------------------
+
+
+def test_world_exercises_occlusion_masking_and_incomplete_graph():
+    # the 22 m graph at the start is the path 0 - 1 - 2 (agents 0 and 2 are 42.7 m apart)
+    W = ref.weights(START, 22.0, "paper")
+    assert W[0, 2] == 0 and W[0, 1] > 0 and W[1, 2] > 0
+    # candidate 1 puts agent 0 at (25, 15): track 2 lies in its FoV and is occluded in some
+    # sample; the occlusion changes the Q of that candidate
+    p0 = START[0] + U[1, 0]
+    rects = BASE.map.rects
+    hits = [
+        ref.in_fov(p0, TRAJS[s, 1, 2, :2], BASE.agents[0].sensor.fov)
+        and ref.occluded(rects, (), TRAJS[s, 1, 2, :2])
+        for s in range(S)
+    ]
+    assert any(hits)
+    sc = make_scenario()
+    open_map = dataclasses.replace(sc, map=dataclasses.replace(sc.map, rects=()))
+    assert abs(numpy_q(open_map)[1] - numpy_q(sc)[1]) > 1e-3 * abs(numpy_q(sc)[1])
+    # the polygon occludes some of track 3's samples, not all
+    inside = [ref.in_polygon(POLY, TRAJS[s, k, 3, :2]) for s in range(S) for k in range(1, N + 1)]
+    assert any(inside) and not all(inside)
+    # the numpy NCV model is the library's period model
+    F, Q = period_model(BASE)
+    Fr, Qr = ref.ncv(1.0, BASE.target_sigma_a)
+    np.testing.assert_allclose(F, Fr, atol=1e-15)
+    np.testing.assert_allclose(Q, Qr, atol=1e-15)
+
+
+@pytest.mark.parametrize("kind", ["paper", "metropolis"])
+@pytest.mark.parametrize("L", [0, 1, 5])
+def test_consensus_matrix_matches_numpy(x64, kind, L):
+    pos = START + np.array([[0.0, 5.0], [3.0, 0.0], [0.0, -4.0]])
+    got = consensus_matrix(jnp.asarray(pos), 22.0, kind, L)
+    np.testing.assert_allclose(np.asarray(got), ref.consensus_matrix(pos, 22.0, kind, L), rtol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------
+# information fidelity: library vs numpy loop
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", CASES, ids=CASE_IDS)
+def test_reference_matches_numpy_loop(x64, case):
+    sc = _case_scenario(case)
+    got = q_values_from_samples(
+        jnp.asarray(TRAJS), None, plan_inputs(sc), jnp.asarray(U), sc, impl="reference"
+    )
+    want = numpy_q(sc)
+    assert np.all(np.isfinite(want))
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-5)
+
+
+_HAS_FUSED = importlib.util.find_spec("jaxmtt.planning.fused") is not None
+
+
+@pytest.mark.skipif(not _HAS_FUSED, reason="jaxmtt/planning/fused.py does not exist yet")
+@pytest.mark.parametrize("case", CASES, ids=CASE_IDS)
+def test_fused_matches_numpy_loop(x64, case):
+    sc = _case_scenario(case)
+    got = q_values_from_samples(
+        jnp.asarray(TRAJS), None, plan_inputs(sc), jnp.asarray(U), sc, impl="fused"
+    )
+    np.testing.assert_allclose(np.asarray(got), numpy_q(sc), rtol=1e-5)
+
+
+def test_candidates_are_distinguished(x64):
+    # the Q-values of the three candidates differ (the comparison above is not vacuous)
+    q = numpy_q(make_scenario(comm_range=22.0))
+    assert np.min(np.abs(np.diff(np.sort(q)))) > 1e-3 * np.max(np.abs(q))
+
+
+# ---------------------------------------------------------------------------------------------
+# common random numbers
+# ---------------------------------------------------------------------------------------------
+
+
+def test_common_random_numbers(x64):
+    sc = make_scenario(comm_range=22.0)
+    inputs = plan_inputs(sc)
+    key = jax.random.key(11)
+    U2 = np.stack([U[2] + 1.0, U[1], -U[0] - 2.0])  # shares candidate U[1], at another index
+    q1 = np.asarray(q_values(key, inputs, jnp.asarray(U), sc, impl="reference"))
+    q2 = np.asarray(q_values(key, inputs, jnp.asarray(U2), sc, impl="reference"))
+    np.testing.assert_allclose(q2[1], q1[1], rtol=1e-12)
+    assert abs(q2[0] - q1[2]) > 1e-6 * abs(q1[2])  # a different candidate: a different Q
+    q3 = np.asarray(q_values(jax.random.key(12), inputs, jnp.asarray(U), sc, impl="reference"))
+    assert np.all(np.abs(q3 - q1) > 1e-6 * np.abs(q1))
+    # q_values is q_values_from_samples on the decision's samples; numpy agrees on them too
+    trajs = sample_trajectories(
+        jax.random.split(key)[0], inputs.belief, S, N, *(jnp.asarray(a) for a in period_model(sc))
+    )
+    np.testing.assert_allclose(q1, numpy_q(sc, np.asarray(trajs)), rtol=1e-5)
+
+
+# ---------------------------------------------------------------------------------------------
+# Monte Carlo samples of the belief
+# ---------------------------------------------------------------------------------------------
+
+
+def test_sample_trajectories_moments(x64):
+    n_s, horizon, k_se = 20_000, 3, 5.0
+    tau = BASE.sim.dt * BASE.sim.steps_per_epoch
+    F, Q = ref.ncv(tau, BASE.target_sigma_a)
+    belief = Belief(jnp.asarray(MEAN), jnp.asarray(COV), jnp.asarray(VALID))
+    x = np.asarray(
+        sample_trajectories(jax.random.key(5), belief, n_s, horizon, jnp.asarray(F), jnp.asarray(Q))
+    )
+    assert x.shape == (n_s, horizon + 1, len(MEAN), 4)
+    FN = np.linalg.matrix_power(F, horizon)
+    for t in range(len(MEAN)):
+        m_N = FN @ MEAN[t]
+        P_N = FN @ COV[t] @ FN.T
+        for k in range(horizon):
+            Fk = np.linalg.matrix_power(F, k)
+            P_N = P_N + Fk @ Q @ Fk.T
+        for k, m, P in ((0, MEAN[t], COV[t]), (horizon, m_N, P_N)):
+            xs = x[:, k, t]
+            se_m = np.sqrt(np.diag(P) / n_s)
+            assert np.all(np.abs(xs.mean(axis=0) - m) <= k_se * se_m), (t, k)
+            se_P = np.sqrt((P**2 + np.outer(np.diag(P), np.diag(P))) / n_s)
+            assert np.all(np.abs(np.cov(xs, rowvar=False) - P) <= k_se * se_P), (t, k)
+
+
+# ---------------------------------------------------------------------------------------------
+# tracker fidelity
+# ---------------------------------------------------------------------------------------------
+
+_rollout_tracker_jit = jax.jit(rollout_tracker, static_argnames=("scenario",))
+_q_from_samples_jit = jax.jit(q_values_from_samples, static_argnames=("scenario", "impl"))
+
+
+def _tracker_loop(trajs, keys, inputs, scenario) -> np.ndarray:
+    """One (candidate, sample) at a time through the per-object kernel."""
+    out = np.zeros(len(U))
+    for p in range(len(U)):
+        u = jnp.asarray(U[p])
+        vals = [_rollout_tracker_jit(u, trajs[s], keys[s], inputs, scenario=scenario) for s in range(len(keys))]
+        out[p] = np.mean([float(v) for v in vals])
+    return out
+
+
+@pytest.mark.jitted
+def test_tracker_fidelity_vmapping_matches_loop(x64):
+    sc = make_scenario(fidelity="tracker", comm_range=22.0, weights="metropolis")
+    inputs = plan_inputs(sc)
+    trajs = jnp.asarray(TRAJS)
+    keys = jax.random.split(jax.random.key(3), S)
+    got = np.asarray(_q_from_samples_jit(trajs, keys, inputs, jnp.asarray(U), scenario=sc))
+    np.testing.assert_allclose(got, _tracker_loop(trajs, keys, inputs, sc), rtol=1e-5)
+    # the scan keys matter (p_d = 0.9 and noisy imagined scans)
+    other = jax.random.split(jax.random.key(4), S)
+    got2 = np.asarray(_q_from_samples_jit(trajs, other, inputs, jnp.asarray(U), scenario=sc))
+    assert not np.allclose(got2, got, rtol=1e-6)
+    with pytest.raises(ValueError, match="scan_keys"):
+        q_values_from_samples(trajs, None, inputs, jnp.asarray(U), sc)
+
+
+@pytest.mark.jitted
+def test_tracker_fidelity_noise_free_is_close_to_information(x64):
+    # (almost) noise-free scans with p_d = 1: the tracker sees what the information filter sees;
+    # no consensus (L = 0) so that only the tracker's own update and management differ
+    noise_free = dict(p_d=1.0, noise_scale=1e-8)
+    sc = make_scenario(fidelity="tracker", iterations=0, sim=noise_free, tracker=dict(p_d=1.0))
+    inputs = plan_inputs(sc)
+    keys = jax.random.split(jax.random.key(3), S)
+    q_tr = _tracker_loop(jnp.asarray(TRAJS), keys, inputs, sc)
+    q_info = numpy_q(sc)  # the numpy loop is the information fidelity whatever sc says
+    assert np.all(np.isfinite(q_tr)) and np.all(q_tr > 0)
+    assert np.all((q_tr > 0.5 * q_info) & (q_tr < 2.0 * q_info)), (q_tr, q_info)
+
+
+# ---------------------------------------------------------------------------------------------
+# the compiled entry point
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.jitted
+def test_jit_q_values_matches_unjitted(x64):
+    sc = make_scenario(comm_range=22.0, weights="metropolis", reward="pos_cov_trace")
+    inputs = plan_inputs(sc)
+    key = jax.random.key(21)
+    f = jax.jit(q_values, static_argnames=("scenario", "impl"))
+    got = np.asarray(f(key, inputs, jnp.asarray(U), scenario=sc, impl="reference"))
+    with jax.disable_jit():
+        want = np.asarray(q_values(key, inputs, jnp.asarray(U), sc, impl="reference"))
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    assert math.isfinite(float(np.sum(got)))
