@@ -320,8 +320,8 @@ class TrackerConfig:
     birth_vel_std: float = 3.0
     birth_cov: tuple[tuple[float, ...], ...] | None = None
     hit_threshold: float = 0.5
-    max_tracks: int = 12
-    max_meas: int = 8
+    max_tracks: int = 8
+    max_meas: int = 6
 
     def __post_init__(self) -> None:
         o = "tracker"

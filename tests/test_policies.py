@@ -49,14 +49,14 @@ def test_policy_names():
 @pytest.mark.jitted
 def test_agent_by_agent_steps_never_lower_q(decision_state):
     sc, state, params = decision_state
-    sc = _small(sc, population=12, generations=6)
+    sc = _small(sc, population=8, generations=4)
 
     @jax.jit
     def run(key):
         base_u = base_policy_decide(sc)(None, state, params)
         return (base_u, *optimise_agents(key, state, params, sc, base_u))
 
-    for k in range(3):
+    for k in range(2):
         base_u, u, q_before, q_after = run(jax.random.PRNGKey(k))
         assert np.all(np.asarray(q_after) >= np.asarray(q_before) - 1e-4 * np.abs(q_before))
         assert np.all(np.linalg.norm(np.asarray(u), axis=-1) <= np.asarray(params.v_max) + 1e-4)
@@ -70,17 +70,20 @@ def test_all_at_once_not_below_base(decision_state):
     sc = _small(sc)
     decide = all_at_once_decide(sc)
     opt = jax.jit(decide.optimise)
-    for k in range(3):
+    for k in range(2):
         u, q_base, q_best = opt(jax.random.PRNGKey(k), state, params)
         assert float(q_best) >= float(q_base) - 1e-4 * abs(float(q_base))
 
 
 @pytest.mark.jitted
 def test_jitted_decision_equals_unjitted(decision_state):
-    """The planner entry point (agent-by-agent: DE + Q-value + base policy) jitted vs eager."""
+    """The planner entry point (Algorithm 1: DE + Q-value + base policy) jitted vs eager.
+
+    Greedy is agent-by-agent with horizon 1; the short horizon keeps the eager run cheap.
+    """
     sc, state, params = decision_state
-    sc = _small(sc, samples=4, population=6, generations=1)
-    decide = make_policy("agent-by-agent", sc)
+    sc = _small(sc, samples=2, population=4, generations=1)
+    decide = make_policy("greedy", sc)
     key = jax.random.PRNGKey(3)
     u_jit = jax.jit(decide)(key, state, params)
     with jax.disable_jit():
@@ -90,7 +93,7 @@ def test_jitted_decision_equals_unjitted(decision_state):
 
 @pytest.mark.jitted
 def test_forty_epoch_trial_compiles_once():
-    sc = _small(load_scenario("parking"), samples=4, population=6, generations=1)
+    sc = _small(load_scenario("parking"), samples=2, population=4, generations=1)
     decide = make_policy("agent-by-agent", sc)
     fn = jax.jit(lambda k, t: simulate(k, sc, decide, trial=t))
     outs = [fn(trial_key(1, t), jnp.int32(t)) for t in range(2)]

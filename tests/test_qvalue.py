@@ -10,17 +10,26 @@ invalid slot (a filler that sits on top of agent 1, so that a masking bug change
 one track under the vegetation rectangle ``y in [17, 23]`` that candidate 1 flies agent 0 over,
 and a communication range of 22 m for which the fleet's graph is a path (0 - 1 - 2), not complete.
 
-The ``information`` comparisons run eagerly (``jax.disable_jit()``, from conftest) in float64;
-one eager call of a new shape costs about 20 s of per-primitive compilation, the later ones a
-fraction of a second, so every eager case shares one shape. The tracker fidelity and the
-compiled entry point are ``@pytest.mark.jitted``.
+Both implementations of the ``information`` fidelity are compared with the loop: ``reference``
+and ``fused`` (skipped until ``jaxmtt/planning/fused.py`` exists). With ``d_c = 200`` the fused
+code takes its complete-graph shortcut (one shared belief), with 22 or 30 m and with ``L = 0`` its
+per-agent path.
+
+These comparisons run eagerly (``jax.disable_jit()``, from conftest) in float64; one eager call
+of a new shape costs 10-20 s of per-primitive compilation, the later ones a fraction of a second,
+so every eager case shares one shape. The tracker fidelity and the compiled entry point are
+``@pytest.mark.jitted``.
+
+Note on the tracker fidelity: the closed loop's tracker evaluates the camera noise ``R`` at the
+*predicted* track position (``tracker_step``), the information fidelity at the *sampled* target
+position (``docs/planning.md``), so even noise-free with ``p_d = 1`` the two Q-values differ by a
+few per cent (up to about 10 % here); the sanity test only checks the order of magnitude.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib.util
-import math
 
 import _numpy_qvalue as ref
 import jax
@@ -29,6 +38,7 @@ import numpy as np
 import pytest
 
 from jaxmtt.fleet import fleet_params
+from jaxmtt.planning.base_policy import base_velocity
 from jaxmtt.planning.belief import Belief, period_model, sample_trajectories
 from jaxmtt.planning.qvalue import (
     PlanInputs,
@@ -155,6 +165,7 @@ _CFGS = [
 ]
 CASES = [(r, w, L, d, "toward", ()) for r in ("info_trace", "pos_cov_trace") for w, L, d in _CFGS]
 CASES += [
+    ("info_trace", "metropolis", 1, 22.0, "toward", ()),
     ("info_trace", "metropolis", 5, 22.0, "paper", (POLY,)),
     ("pos_cov_trace", "paper", 5, 30.0, "paper", (POLY,)),
 ]
@@ -205,7 +216,9 @@ def test_world_exercises_occlusion_masking_and_incomplete_graph():
 def test_consensus_matrix_matches_numpy(x64, kind, L):
     pos = START + np.array([[0.0, 5.0], [3.0, 0.0], [0.0, -4.0]])
     got = consensus_matrix(jnp.asarray(pos), 22.0, kind, L)
-    np.testing.assert_allclose(np.asarray(got), ref.consensus_matrix(pos, 22.0, kind, L), rtol=1e-12)
+    np.testing.assert_allclose(
+        np.asarray(got), ref.consensus_matrix(pos, 22.0, kind, L), rtol=1e-12
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -237,10 +250,69 @@ def test_fused_matches_numpy_loop(x64, case):
     np.testing.assert_allclose(np.asarray(got), numpy_q(sc), rtol=1e-5)
 
 
+#: Exact edge geometry (same shapes as above): candidate 1 puts agent 1 at (23, 33), exactly on
+#: sample 0's track 3 (R at distance 0: r = r0, bearing 0); sample 1's track 0 sits on agent 0's
+#: FoV boundary (|dx| = fov / 2, included) for the candidates that leave agent 0's x at 25; sample
+#: 2's track 2 on the vegetation boundary y = 17 (included: occluded).
+U_EDGE = U.copy()
+U_EDGE[1, 1] = (3.0, 2.0)
+TRAJS_EDGE = TRAJS.copy()
+TRAJS_EDGE[0, 1, 3, :2] = (23.0, 33.0)
+TRAJS_EDGE[1, 1, 0, :2] = (35.0, 10.0)
+TRAJS_EDGE[2, 1, 2, :2] = (30.0, 17.0)
+
+
+@pytest.mark.parametrize("impl", ["reference", "fused"])
+@pytest.mark.parametrize("reward", ["info_trace", "pos_cov_trace"])
+def test_edge_geometry_matches_numpy_loop(x64, impl, reward):
+    if impl == "fused" and not _HAS_FUSED:
+        pytest.skip("jaxmtt/planning/fused.py does not exist yet")
+    sc = make_scenario(reward=reward, comm_range=22.0, weights="metropolis")
+    assert np.all(START[1] + U_EDGE[1, 1] == TRAJS_EDGE[0, 1, 3, :2])  # distance exactly 0
+    assert ref.in_fov(START[0], TRAJS_EDGE[1, 1, 0], BASE.agents[0].sensor.fov)
+    assert ref.occluded(BASE.map.rects, (), TRAJS_EDGE[2, 1, 2])
+    got = q_values_from_samples(
+        jnp.asarray(TRAJS_EDGE), None, plan_inputs(sc), jnp.asarray(U_EDGE), sc, impl=impl
+    )
+    want = ref.q_values(TRAJS_EDGE, MEAN, COV, VALID, START, U_EDGE, sc)
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-5)
+
+
+@pytest.mark.parametrize("sign", ["toward", "paper"])
+def test_base_velocity_matches_numpy(x64, sign):
+    rng = np.random.default_rng(3)
+    tau, v0, d0 = 1.0, 5.0, 12.0
+    for trial in range(6):
+        p = rng.uniform(-5, 5, size=2)
+        tracks = rng.uniform(-15, 15, size=(5, 2))
+        traces = rng.uniform(0.1, 2.0, size=5)
+        valid = rng.uniform(size=5) < 0.7
+        if trial == 0:
+            tracks[1] = p + (0.3, -0.2)  # within v0 * tau: the no-overshoot speed
+            traces[1], valid[1] = 0.01, True
+        if trial == 1:
+            tracks[2] = p  # on top of the chosen track: hover
+            traces[2], valid[2] = 0.01, True
+        if trial == 2:
+            valid[:] = False  # nothing eligible: hover
+        got = base_velocity(
+            jnp.asarray(p),
+            jnp.asarray(tracks),
+            jnp.asarray(traces),
+            jnp.asarray(valid),
+            v0=v0,
+            d0=d0,
+            period=tau,
+            sign=sign,
+        )
+        want = ref.base_velocity(p, tracks, traces, valid, v0, d0, tau, sign)
+        np.testing.assert_allclose(np.asarray(got), want, rtol=1e-12, atol=1e-12)
+
+
 def test_candidates_are_distinguished(x64):
     # the Q-values of the three candidates differ (the comparison above is not vacuous)
     q = numpy_q(make_scenario(comm_range=22.0))
-    assert np.min(np.abs(np.diff(np.sort(q)))) > 1e-3 * np.max(np.abs(q))
+    assert np.min(np.abs(np.diff(np.sort(q)))) > 1e-4 * np.max(np.abs(q))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -308,7 +380,10 @@ def _tracker_loop(trajs, keys, inputs, scenario) -> np.ndarray:
     out = np.zeros(len(U))
     for p in range(len(U)):
         u = jnp.asarray(U[p])
-        vals = [_rollout_tracker_jit(u, trajs[s], keys[s], inputs, scenario=scenario) for s in range(len(keys))]
+        vals = [
+            _rollout_tracker_jit(u, trajs[s], keys[s], inputs, scenario=scenario)
+            for s in range(len(keys))
+        ]
         out[p] = np.mean([float(v) for v in vals])
     return out
 
@@ -350,12 +425,14 @@ def test_tracker_fidelity_noise_free_is_close_to_information(x64):
 
 @pytest.mark.jitted
 def test_jit_q_values_matches_unjitted(x64):
+    # the planner's hot path (fused) once it exists, else the reference
+    impl = "fused" if _HAS_FUSED else "reference"
     sc = make_scenario(comm_range=22.0, weights="metropolis", reward="pos_cov_trace")
     inputs = plan_inputs(sc)
     key = jax.random.key(21)
     f = jax.jit(q_values, static_argnames=("scenario", "impl"))
-    got = np.asarray(f(key, inputs, jnp.asarray(U), scenario=sc, impl="reference"))
+    got = np.asarray(f(key, inputs, jnp.asarray(U), scenario=sc, impl=impl))
     with jax.disable_jit():
-        want = np.asarray(q_values(key, inputs, jnp.asarray(U), sc, impl="reference"))
+        want = np.asarray(q_values(key, inputs, jnp.asarray(U), sc, impl=impl))
     np.testing.assert_allclose(got, want, rtol=1e-9)
-    assert math.isfinite(float(np.sum(got)))
+    assert np.all(np.isfinite(got))

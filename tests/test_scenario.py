@@ -213,7 +213,7 @@ def test_scenario_cross_field_checks():
     with pytest.raises(ConfigError, match=r"tracker\.max_tracks = 3 is too small"):
         dataclasses.replace(p, tracker=dataclasses.replace(p.tracker, max_tracks=3))
     # clutter needs room in the scan: 4 targets + budget for lam = 0.01 * 25^2 = 6.25
-    with pytest.raises(ConfigError, match=r"tracker\.max_meas = 8 is too small.*clutter"):
+    with pytest.raises(ConfigError, match=r"tracker\.max_meas = 6 is too small.*clutter"):
         dataclasses.replace(p, sim=dataclasses.replace(p.sim, clutter_rate=0.01))
     with pytest.raises(ConfigError, match="agents is empty"):
         dataclasses.replace(p, agents=())

@@ -124,7 +124,7 @@ def associate_tracks(
         cost = jnp.where(same, 0.0, cost)
     big = (min(ta, tb) + 1) * gate_arr
     cost = jnp.where(allowed, cost, big)
-    row_to_col = linear_assignment(cost, ok_a, ok_b).astype(jnp.int32)
+    row_to_col = linear_assignment(cost, ok_a, ok_b, tolerance=1e-3).astype(jnp.int32)
     col = jnp.clip(row_to_col, 0, tb - 1)
     kept = (row_to_col >= 0) & jnp.take_along_axis(allowed, col[:, None], axis=1)[:, 0]
     return jnp.where(kept, row_to_col, -1).astype(jnp.int32)

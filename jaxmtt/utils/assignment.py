@@ -87,8 +87,12 @@ def final_epsilon(k: int, dtype) -> float:
     return max(1e-9 / k, 32.0 * float(jnp.finfo(dtype).eps))
 
 
-def _epsilon_schedule(k: int, dtype) -> np.ndarray:
-    eps_final = final_epsilon(k, dtype)
+def _epsilon_schedule(k: int, dtype, tolerance: float | None = None) -> np.ndarray:
+    eps_final = (
+        final_epsilon(k, dtype)
+        if tolerance is None
+        else max(tolerance / k, final_epsilon(k, dtype))
+    )
     n_phases = max(1, math.ceil(math.log(_EPS_START / eps_final) / math.log(_EPS_FACTOR)) + 1)
     schedule = _EPS_START / _EPS_FACTOR ** np.arange(n_phases, dtype=np.float64)
     return np.maximum(schedule, eps_final)
@@ -229,6 +233,7 @@ def _solve(
     row_valid: Bool[Array, " n"],
     col_valid: Bool[Array, " m"],
     max_iterations: int,
+    tolerance: float | None = None,
 ) -> tuple[Int[Array, " n"], Int[Array, ""], Bool[Array, ""]]:
     n, m = cost.shape
     k = max(n, m)
@@ -256,7 +261,7 @@ def _solve(
     persons = jnp.where(swap, cols, rows)
     benefit = jnp.where(persons[:, None], benefit, -_DUMMY_COST)
     assigned, rounds, converged = _auction(
-        benefit, persons, _epsilon_schedule(k, dtype), max_iterations
+        benefit, persons, _epsilon_schedule(k, dtype, tolerance), max_iterations
     )
     # Back to rows: without swap ``assigned`` maps rows to columns; with swap it maps columns to
     # rows, and its inverse maps rows to columns.
@@ -273,6 +278,7 @@ def linear_assignment(
     col_valid: Bool[Array, " m"] | None = None,
     *,
     max_iterations: int = 10_000,
+    tolerance: float | None = None,
 ) -> Int[Array, " n"]:
     """Minimum-cost rectangular assignment between valid rows and valid columns.
 
@@ -295,6 +301,10 @@ def linear_assignment(
         max_iterations: Cap on the bidding rounds of each epsilon-scaling phase (static). The
             default is far above what problems of a few dozen rows need; if the cap stops the
             last phase early, the rows it left unassigned get ``-1`` (the matching stays valid).
+        tolerance: Optional bound on the suboptimality of the total as a fraction of the cost
+            spread (``eps_final = tolerance / K``, never below :func:`final_epsilon`). Coarser
+            tolerances need far fewer bidding rounds; ``None`` (default) solves to
+            :func:`final_epsilon`. Track-to-track association uses ``1e-3``.
 
     Returns:
         ``row_to_col`` of shape ``[n]``, int32: the column assigned to row ``i``, or ``-1`` for an
@@ -307,11 +317,13 @@ def linear_assignment(
     """
     if max_iterations < 1:
         raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
+    if tolerance is not None and not (0.0 < tolerance <= 1.0):
+        raise ValueError(f"tolerance must be in (0, 1], got {tolerance!r}")
     cost, row_valid, col_valid = _prepare(cost, row_valid, col_valid)
     n, m = cost.shape
     if n == 0 or m == 0:
         return jnp.full((n,), -1, dtype=jnp.int32)
-    row_to_col, _, _ = _solve(cost, row_valid, col_valid, max_iterations)
+    row_to_col, _, _ = _solve(cost, row_valid, col_valid, max_iterations, tolerance)
     return row_to_col
 
 
