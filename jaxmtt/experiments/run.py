@@ -12,6 +12,7 @@ bit-identical trial files.
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -85,8 +86,13 @@ class PolicyRun:
     per_trial_s: list[float] = field(default_factory=list)
 
 
+@functools.lru_cache(maxsize=32)
 def trial_function(scenario: Scenario, policy: str, seed: int) -> Callable:
-    """The jitted ``(key, trial) -> TrialResult`` of one policy (compiled on first use)."""
+    """The jitted ``(key, trial) -> TrialResult`` of one policy (compiled on first use).
+
+    Cached per ``(scenario, policy, seed)`` (all hashable), so repeated runs in one process (a
+    notebook, a test) reuse the compiled function.
+    """
     import jax
 
     from jaxmtt.planning.policies import make_policy
