@@ -7,14 +7,18 @@ fleet through these two pytrees.
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from jaxmtt.consensus import consensus, proximity_graph
+from jaxmtt.filters.jpda import gate_threshold
 from jaxmtt.models.motion import ncv_matrices
-from jaxmtt.sensors.camera import CameraParams
+from jaxmtt.sensors.camera import CameraParams, measure
 from jaxmtt.tracks.management import empty_table
+from jaxmtt.tracks.tracker import tracker_step
 from jaxmtt.types import AgentState, TrackTable
 from jaxmtt.world.occlusion import OcclusionMap
 
@@ -100,3 +104,62 @@ def initial_state(scenario: Scenario, dtype=jnp.float32) -> FleetState:
         next_label=jnp.zeros((n,), jnp.int32),
         control=jnp.zeros((n, 2), dtype),
     )
+
+
+def observe_track_fuse(
+    key: jax.Array,
+    tables: TrackTable,
+    next_label: Int[Array, " n"],
+    agent_pos: Float[Array, "n 2"],
+    target_pos: Float[Array, "K 2"],
+    target_visible: jax.Array,
+    params: FleetParams,
+    scenario: Scenario,
+    F: Float[Array, "4 4"],
+    Q: Float[Array, "4 4"],
+) -> tuple[TrackTable, Int[Array, " n"]]:
+    """One scan of the whole fleet: every camera measures, every tracker steps, then consensus.
+
+    The one implementation of "sense, track, fuse" shared by the closed loop (``F, Q`` over a
+    sensing step) and the planner's ``tracker`` fidelity (``F, Q`` over a control period).
+
+    Args:
+        key: Key of this scan's noise (split over agents).
+        tables: Fleet track tables (stacked ``[n]``).
+        next_label: Per-agent label counters.
+        agent_pos: Camera positions at the scan.
+        target_pos: Target positions.
+        target_visible: Targets that exist and are not occluded.
+        params: Fleet parameters.
+        scenario: Static configuration (simulated sensing, tracker, consensus settings).
+        F: Target transition matrix of the tracker's prediction.
+        Q: Target process noise of the tracker's prediction.
+
+    Returns:
+        ``(tables, next_label)`` after the trackers and the consensus.
+    """
+    n = agent_pos.shape[0]
+    sim, tr, cs = scenario.sim, scenario.tracker, scenario.consensus
+    scans, _, _ = jax.vmap(
+        partial(
+            measure,
+            p_d=sim.p_d,
+            max_meas=tr.max_meas,
+            noise_scale=sim.noise_scale,
+            clutter_rate=sim.clutter_rate,
+        ),
+        in_axes=(0, 0, None, None, 0),
+    )(jax.random.split(key, n), agent_pos, target_pos, target_visible, params.cams)
+    tables, next_label, _ = jax.vmap(
+        partial(tracker_step, n_agents=n, cfg=tr), in_axes=(0, 0, 0, 0, 0, None, None, None)
+    )(tables, next_label, scans, agent_pos, params.cams, params.occ, F, Q, agent_id=jnp.arange(n))
+    if cs.iterations > 0:
+        tables = consensus(
+            tables,
+            proximity_graph(agent_pos, cs.comm_range),
+            iterations=cs.iterations,
+            weights=cs.weights,
+            gate=gate_threshold(cs.gate_prob, dim=2),
+            tentative_blocks_adoption=True,
+        )
+    return tables, next_label

@@ -23,15 +23,13 @@ from typing import TYPE_CHECKING, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxmtt.consensus import consensus, consensus_weights, proximity_graph
-from jaxmtt.filters.jpda import gate_threshold
+from jaxmtt.consensus import consensus_weights, proximity_graph
 from jaxmtt.filters.kalman import predict
-from jaxmtt.fleet import FleetParams
+from jaxmtt.fleet import FleetParams, observe_track_fuse
 from jaxmtt.models.motion import H_POS, clip_speed
 from jaxmtt.planning.base_policy import base_policy, base_velocity
 from jaxmtt.planning.belief import Belief, period_model, sample_trajectories
-from jaxmtt.sensors.camera import in_fov, measure, noise_cov
-from jaxmtt.tracks.tracker import tracker_step
+from jaxmtt.sensors.camera import in_fov, noise_cov
 from jaxmtt.types import CONFIRMED, TrackTable
 from jaxmtt.utils.linalg import inv2x2, psd_inv, symmetrize
 from jaxmtt.world.occlusion import occluded_batch
@@ -170,7 +168,7 @@ def rollout_tracker(
     """
     belief, params = inputs.belief, inputs.params
     dtype = belief.mean.dtype
-    pl, cs, tr, sim = scenario.planner, scenario.consensus, scenario.tracker, scenario.sim
+    pl, tr, sim = scenario.planner, scenario.tracker, scenario.sim
     tau = sim.dt * sim.steps_per_epoch
     Fn, Qn = period_model(scenario)
     F, Q = jnp.asarray(Fn, dtype), jnp.asarray(Qn, dtype)
@@ -193,28 +191,9 @@ def rollout_tracker(
         pos = pos + tau * act
         y = traj[k + 1, :, :2]
         vis = belief.valid & ~occluded_batch(params.occ, y)
-        scans, _, _ = jax.vmap(
-            partial(
-                measure,
-                p_d=sim.p_d,
-                max_meas=tr.max_meas,
-                noise_scale=sim.noise_scale,
-                clutter_rate=sim.clutter_rate,
-            ),
-            in_axes=(0, 0, None, None, 0),
-        )(jax.random.split(kk, n), pos, y, vis, params.cams)
-        tables, next_label, _ = jax.vmap(
-            partial(tracker_step, n_agents=n, cfg=tr), in_axes=(0, 0, 0, 0, 0, None, None, None)
-        )(tables, next_label, scans, pos, params.cams, params.occ, F, Q, agent_id=jnp.arange(n))
-        if cs.iterations > 0:
-            tables = consensus(
-                tables,
-                proximity_graph(pos, cs.comm_range),
-                iterations=cs.iterations,
-                weights=cs.weights,
-                gate=gate_threshold(cs.gate_prob, dim=2),
-                tentative_blocks_adoption=True,
-            )
+        tables, next_label = observe_track_fuse(
+            kk, tables, next_label, pos, y, vis, params, scenario, F, Q
+        )
         omega = jax.vmap(jax.vmap(psd_inv))(tables.cov)
         conf = tables.status == CONFIRMED
         if pl.reward == "info_trace":

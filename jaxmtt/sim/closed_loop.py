@@ -23,19 +23,21 @@ not the quality of a union of tracks).
 
 from __future__ import annotations
 
-from functools import partial
 from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jaxmtt.consensus import consensus, proximity_graph
-from jaxmtt.filters.jpda import gate_threshold
-from jaxmtt.fleet import FleetParams, FleetState, Policy, fleet_params, initial_state
+from jaxmtt.fleet import (
+    FleetParams,
+    FleetState,
+    Policy,
+    fleet_params,
+    initial_state,
+    observe_track_fuse,
+)
 from jaxmtt.metrics.ospa import ospa
 from jaxmtt.models.motion import agent_step
-from jaxmtt.sensors.camera import measure
-from jaxmtt.tracks.tracker import tracker_step
 from jaxmtt.types import CONFIRMED, TrackTable, Truth
 from jaxmtt.world.occlusion import occluded_batch
 from jaxmtt.world.truth import generate_truth, trial_truth_key
@@ -79,45 +81,22 @@ def sensing_step(
     scenario: Scenario,
 ) -> FleetState:
     """Advance the fleet by one sensing step (move, measure, track, fuse)."""
-    n = len(scenario.agents)
-    sim, tr, cs = scenario.sim, scenario.tracker, scenario.consensus
     agents = jax.vmap(agent_step, in_axes=(0, 0, 0, None))(
-        state.agents, state.control, params.v_max, sim.dt
+        state.agents, state.control, params.v_max, scenario.sim.dt
     )
-    observable = target_exists & ~occluded_batch(params.occ, target_pos)
-    keys = jax.random.split(key, n)
-    scans, _, _ = jax.vmap(
-        partial(
-            measure,
-            p_d=sim.p_d,
-            max_meas=tr.max_meas,
-            noise_scale=sim.noise_scale,
-            clutter_rate=sim.clutter_rate,
-        ),
-        in_axes=(0, 0, None, None, 0),
-    )(keys, agents.pos, target_pos, observable, params.cams)
-    step = partial(tracker_step, n_agents=n, cfg=tr)
-    tables, next_label, _ = jax.vmap(step, in_axes=(0, 0, 0, 0, 0, None, None, None))(
+    visible = target_exists & ~occluded_batch(params.occ, target_pos)
+    tables, next_label = observe_track_fuse(
+        key,
         state.tables,
         state.next_label,
-        scans,
         agents.pos,
-        params.cams,
-        params.occ,
+        target_pos,
+        visible,
+        params,
+        scenario,
         params.F,
         params.Q,
-        agent_id=jnp.arange(n),
     )
-    if cs.iterations > 0:
-        adj = proximity_graph(agents.pos, cs.comm_range)
-        tables = consensus(
-            tables,
-            adj,
-            iterations=cs.iterations,
-            weights=cs.weights,
-            gate=gate_threshold(cs.gate_prob, dim=2),
-            tentative_blocks_adoption=True,
-        )
     return state._replace(agents=agents, tables=tables, next_label=next_label)
 
 
