@@ -92,29 +92,30 @@ def optimise_agents(key, state, params, scenario, base_u):
     pl = scenario.planner
     n = base_u.shape[0]
     settings = _de_settings(scenario, pl.population)
-    u = base_u
-    q_before, q_after = [], []
-    for i in range(n):
-        k_i = jax.random.fold_in(key, i)
-        k_samples, k_de = jax.random.split(k_i)
-        table_i = jax.tree.map(lambda a, i=i: a[i], state.tables)
+
+    # A lax.scan over the agents (not a Python loop): the Q-value and the DE are traced and
+    # compiled once, whatever the number of agents.
+    def turn(u, i):
+        k_samples, k_de = jax.random.split(jax.random.fold_in(key, i))
+        table_i = jax.tree.map(lambda a: a[i], state.tables)
         belief = planning_belief(table_i, pl.belief_tracks)
         inputs = PlanInputs(belief, state.agents.pos, params)
         trajs, scan_keys = draw_samples(k_samples, belief, scenario)
         center = _heading_of(u[i])
         lower, upper = de.polar_bounds(params.v_max[i], 1, heading_center=center)
 
-        def fitness(pop, u=u, i=i, inputs=inputs, trajs=trajs, scan_keys=scan_keys):
+        def fitness(pop):
             v = de.polar_to_velocity(pop)[:, 0, :]  # [P, 2]
             U = jnp.broadcast_to(u, (pop.shape[0], n, 2)).at[:, i, :].set(v)
             return q_values_from_samples(trajs, scan_keys, inputs, U, scenario)
 
         seed = de.velocity_to_polar(u[i][None], heading_center=center)[None, :]
         res = de.maximize(k_de, fitness, lower, upper, settings, seeds=seed)
-        q_before.append(fitness(seed)[0])
-        q_after.append(res.best_f)
-        u = u.at[i].set(de.polar_to_velocity(res.best_x)[0])
-    return u, jnp.stack(q_before), jnp.stack(q_after)
+        u_new = u.at[i].set(de.polar_to_velocity(res.best_x)[0])
+        return u_new, (fitness(seed)[0], res.best_f)
+
+    u, (q_before, q_after) = jax.lax.scan(turn, base_u, jnp.arange(n))
+    return u, q_before, q_after
 
 
 def _base_actions(scenario, state, params):
