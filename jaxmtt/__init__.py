@@ -1,0 +1,58 @@
+"""jaxmtt: multi-agent sensor planning for multi-target tracking in JAX.
+
+The public API, imported lazily so that ``import jaxmtt`` (and the ``jaxmtt scenario`` command)
+does not pay for importing JAX until a JAX-backed name is used::
+
+    import jaxmtt
+    sc = jaxmtt.load_scenario("parking")
+    decide = jaxmtt.make_policy("agent-by-agent", sc)
+    res = jax.jit(lambda k: jaxmtt.simulate(k, sc, decide))(jaxmtt.trial_key(0, 0))
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__version__ = "0.1.0"
+
+_EXPORTS = {
+    # configuration and scenarios
+    "Scenario": "jaxmtt.config",
+    "TrackerConfig": "jaxmtt.config",
+    "SensorConfig": "jaxmtt.config",
+    "PlannerConfig": "jaxmtt.config",
+    "ScenarioError": "jaxmtt.config",
+    "load_scenario": "jaxmtt.world.scenario_io",
+    "builtin": "jaxmtt.world.scenarios",
+    # closed loop and policies
+    "simulate": "jaxmtt.sim.closed_loop",
+    "trial_key": "jaxmtt.sim.closed_loop",
+    "TrialResult": "jaxmtt.sim.closed_loop",
+    "make_policy": "jaxmtt.planning.policies",
+    "POLICY_NAMES": "jaxmtt.planning.policies",
+    "FleetState": "jaxmtt.fleet",
+    "FleetParams": "jaxmtt.fleet",
+    "fleet_params": "jaxmtt.fleet",
+    # planning
+    "q_values": "jaxmtt.planning.qvalue",
+    "PlanInputs": "jaxmtt.planning.qvalue",
+    "Belief": "jaxmtt.planning.belief",
+    # tracking kernels
+    "tracker_step": "jaxmtt.tracks.tracker",
+    "consensus": "jaxmtt.consensus",
+    "ospa": "jaxmtt.metrics.ospa",
+    "TrackTable": "jaxmtt.types",
+}
+
+__all__ = [*_EXPORTS, "__version__"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'jaxmtt' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
