@@ -947,8 +947,8 @@ class PlannerConfig:
     samples: int = 50
     reward: str = "info_trace"
     fidelity: str = "information"
-    population: int = 32
-    generations: int = 20
+    population: int = 16
+    generations: int = 10
     de_f: float = 0.8
     de_cr: float = 0.9
     strategy: str = "rand1bin"
