@@ -593,8 +593,8 @@ REPLAY_COLUMNS = ("t", "target", "x", "y")
 def read_replay_data(path: str | os.PathLike) -> ReplayData:
     """Read and check a ground-truth CSV with header ``t,target,x,y`` (any order).
 
-    The same rules as :func:`jaxmtt.world.truth.read_replay_csv` (which builds the trajectories),
-    plus ``t >= 0`` and ids ``>= 0``; plain numpy, so that loading a scenario needs no JAX.
+    The one replay parser: :func:`jaxmtt.world.truth.read_replay_csv` (which builds the
+    trajectories) calls it too. Plain numpy, so that loading a scenario needs no JAX.
     Other columns are ignored; blank lines are skipped; each target needs >= 2 rows with
     distinct times.
 

@@ -362,14 +362,14 @@ def test_replay_reproduces_and_interpolates(tmp_path):
 @pytest.mark.parametrize(
     ("text", "pattern"),
     [
-        ("t,target,x\n0,1,0\n1,1,1\n", r"line 1: missing column 'y'"),
-        ("time,id,x,y\n0,1,0,0\n", r"missing column 't'"),
-        ("t,target,x,y\n0,1,0,0\n1,1,abc,0\n", r"line 3: non-numeric value 'abc' in column 'x'"),
-        ("t,target,x,y\n0,1,0,0\n1,1,0\n", r"line 3: missing value in column 'y'"),
-        ("t,target,x,y\n0,1,0,0\n1,1,0,nan\n", r"line 3: non-finite value"),
-        ("t,target,x,y\n0,1.5,0,0\n1,1.5,0,0\n", r"line 2: target id '1.5' is not an integer"),
-        ("t,target,x,y\n0,1,0,0\n1,1,1,1\n0,2,5,5\n", r"line 4: target 2 has only 1 row"),
-        ("t,target,x,y\n0,1,0,0\n0,1,1,1\n", r"lines 2 and 3: target 1 repeats the time stamp"),
+        ("t,target,x\n0,1,0\n1,1,1\n", r"header has columns t,target,x \(missing y\)"),
+        ("time,id,x,y\n0,1,0,0\n", r"missing t, target"),
+        ("t,target,x,y\n0,1,0,0\n1,1,abc,0\n", r"line 3: column x = 'abc' is not a number"),
+        ("t,target,x,y\n0,1,0,0\n1,1,0\n", r"line 3: missing value in column y"),
+        ("t,target,x,y\n0,1,0,0\n1,1,0,nan\n", r"line 3: column y = 'nan' is not finite"),
+        ("t,target,x,y\n0,1.5,0,0\n1,1.5,0,0\n", r"line 2: target = '1.5' must be an integer"),
+        ("t,target,x,y\n0,1,0,0\n1,1,1,1\n0,2,5,5\n", r"target 2 has only 1 row"),
+        ("t,target,x,y\n0,1,0,0\n0,1,1,1\n", r"duplicate row for target 1 at t = 0.0"),
         ("t,target,x,y\n", r"no data rows"),
         ("", r"empty"),
     ],
@@ -384,7 +384,7 @@ def test_replay_bad_files(tmp_path, text, pattern):
 
 
 def test_replay_missing_file(tmp_path):
-    with pytest.raises(ValueError, match="nope.csv.*cannot be read"):
+    with pytest.raises(ValueError, match="nope.csv: file not found"):
         read_replay_csv(tmp_path / "nope.csv")
 
 

@@ -24,7 +24,6 @@ keys to draw many trials in one call. Parameters other than the key must be conc
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 from collections.abc import Sequence
@@ -507,16 +506,14 @@ def levy_truth(
 # Replayed trajectories
 # --------------------------------------------------------------------------------------------
 
-_REPLAY_COLUMNS = ("t", "target", "x", "y")
-
-
 def read_replay_csv(path: str | os.PathLike) -> dict[int, np.ndarray]:
-    """Read and validate a replay CSV file with columns ``t,target,x,y``.
+    """Read and validate a replay CSV file with columns ``t,target,x,y``, grouped by target.
 
-    The first line must be a header naming (at least) the columns ``t``, ``target``, ``x``, ``y``
-    in any order (other columns are ignored). Every data row gives the position ``(x, y)`` (m) of
-    target ``target`` (an integer id) at time ``t`` (s). Blank lines are skipped. Rows of one
-    target may come in any order; they are sorted by time.
+    The parsing and every check are those of :func:`jaxmtt.config.read_replay_data` (one parser
+    for the scenario loader and for the trajectories): a header naming at least ``t``,
+    ``target``, ``x``, ``y`` in any order (other columns ignored), blank lines skipped, numeric
+    finite values, integer target ids >= 0, ``t >= 0``, no repeated ``(t, target)``, and at
+    least two rows per target. Rows of one target may come in any order; they are sorted by time.
 
     Args:
         path: The CSV file.
@@ -525,71 +522,16 @@ def read_replay_csv(path: str | os.PathLike) -> dict[int, np.ndarray]:
         ``{target id: float64 array [n, 3] of (t, x, y) rows sorted by t}``, ids ascending.
 
     Raises:
-        ValueError: Naming the file (and the line, where there is one) if the file cannot be read,
-            the header lacks a column, a row has a missing, non-numeric or non-finite value or a
-            non-integer target id, a target repeats a time stamp, or a target has < 2 rows.
+        ValueError: Naming the file (and the line, where there is one) and the problem.
     """
-    where = f"replay file {os.fspath(path)!r}"
-    try:
-        with open(path, newline="") as f:
-            lines = list(csv.reader(f))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise ValueError(f"{where}: cannot be read ({exc})") from exc
-    if not lines:
-        raise ValueError(f"{where}: the file is empty (need a header t,target,x,y)")
-    header = [h.strip().lower() for h in lines[0]]
-    for col in _REPLAY_COLUMNS:
-        if col not in header:
-            raise ValueError(
-                f"{where}, line 1: missing column {col!r} in the header {lines[0]!r} "
-                f"(need {','.join(_REPLAY_COLUMNS)})"
-            )
-    idx = {col: header.index(col) for col in _REPLAY_COLUMNS}
-    rows: dict[int, list[tuple[float, float, float, int]]] = {}
-    for line_no, row in enumerate(lines[1:], start=2):
-        if not any(cell.strip() for cell in row):
-            continue
-        values = {}
-        for col, i in idx.items():
-            if i >= len(row) or not row[i].strip():
-                raise ValueError(f"{where}, line {line_no}: missing value in column {col!r}")
-            cell = row[i].strip()
-            try:
-                v = float(cell)
-            except ValueError as exc:
-                raise ValueError(
-                    f"{where}, line {line_no}: non-numeric value {cell!r} in column {col!r}"
-                ) from exc
-            if not math.isfinite(v):
-                raise ValueError(
-                    f"{where}, line {line_no}: non-finite value {cell!r} in column {col!r}"
-                )
-            values[col] = v
-        if values["target"] != int(values["target"]):
-            raise ValueError(
-                f"{where}, line {line_no}: target id {row[idx['target']].strip()!r} "
-                "is not an integer"
-            )
-        tid = int(values["target"])
-        rows.setdefault(tid, []).append((values["t"], values["x"], values["y"], line_no))
-    if not rows:
-        raise ValueError(f"{where}: no data rows after the header")
+    from jaxmtt.config import read_replay_data
+
+    data = read_replay_data(path)
     out: dict[int, np.ndarray] = {}
-    for tid in sorted(rows):
-        r = sorted(rows[tid])
-        if len(r) < 2:
-            raise ValueError(
-                f"{where}, line {r[0][3]}: target {tid} has only 1 row (need >= 2 time stamps)"
-            )
-        arr = np.asarray([x[:3] for x in r], dtype=float)
-        dup = np.nonzero(np.diff(arr[:, 0]) == 0)[0]
-        if dup.size:
-            j = int(dup[0])
-            raise ValueError(
-                f"{where}, lines {r[j][3]} and {r[j + 1][3]}: target {tid} repeats the time "
-                f"stamp t = {arr[j, 0]!r}"
-            )
-        out[tid] = arr
+    for k in np.unique(data.target).tolist():
+        sel = data.target == k
+        rows = np.column_stack([data.t[sel], data.xy[sel]]).astype(np.float64)
+        out[int(k)] = rows[np.argsort(rows[:, 0], kind="stable")]
     return out
 
 
