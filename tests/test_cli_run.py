@@ -45,3 +45,28 @@ def test_run_rejects_bad_arguments(tmp_path, capsys):
     bad.write_text('name = "x"\nbase = "parking"\n[sim]\nepochs = 0\n')
     assert main(["run", "--scenario", str(bad), "--trials", "1"]) == 2
     assert "sim.epochs" in capsys.readouterr().err
+
+
+@pytest.mark.jitted
+def test_rerun_resumes_and_other_config_is_refused(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("JAXMTT_CACHE_DIR", "off")
+    out = tmp_path / "r"
+    base = ["run", "--policy", "base", "--epochs", "3", "--out", str(out), "--quiet"]
+    assert main([*base, "--trials", "2", "--seed", "4"]) == 0
+    first = {f.name: f.stat().st_mtime_ns for f in (out / "trials" / "base").glob("*.npz")}
+    assert sorted(first) == ["00000.npz", "00001.npz"]
+    # the same command with more trials only computes the new one
+    assert main([*base, "--trials", "3", "--seed", "4"]) == 0
+    files = {f.name: f.stat().st_mtime_ns for f in (out / "trials" / "base").glob("*.npz")}
+    assert sorted(files) == ["00000.npz", "00001.npz", "00002.npz"]
+    assert all(files[k] == v for k, v in first.items())  # untouched
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["policies"]["base"]["resumed_trials"] == 2
+    assert summary["policies"]["base"]["trials"] == 3
+    # a different configuration (seed) into the same directory is refused ...
+    capsys.readouterr()
+    assert main([*base, "--trials", "1", "--seed", "5"]) == 2
+    assert "different configuration" in capsys.readouterr().err
+    # ... unless --force, which replaces the old trials
+    assert main([*base, "--trials", "1", "--seed", "5", "--force"]) == 0
+    assert sorted(f.name for f in (out / "trials" / "base").glob("*.npz")) == ["00000.npz"]

@@ -84,6 +84,7 @@ class PolicyRun:
     compile_s: float
     run_s: float
     per_trial_s: list[float] = field(default_factory=list)
+    resumed: int = 0
 
 
 @functools.lru_cache(maxsize=32)
@@ -121,22 +122,32 @@ def run_policy(
 
     from jaxmtt.sim.closed_loop import trial_key
 
-    fn = trial_function(scenario, policy, seed)
-    t0 = time.perf_counter()
-    compiled = fn.lower(trial_key(seed, 0), jnp.int32(0)).compile()
-    compile_s = time.perf_counter() - t0
     bar = Progress(len(trials), f"{policy:>14}", enabled=progress)
     scores, per_trial = [], []
+    compiled, compile_s, resumed = None, 0.0, 0
     t_run = time.perf_counter()
     for k in trials:
+        path = None if out is None else out / "trials" / policy / f"{k:05d}.npz"
+        done = _load_finished(path)
+        if done is not None:  # resume: a finished trial is never recomputed
+            scores.append(done)
+            resumed += 1
+            bar.update()
+            continue
+        if compiled is None:  # compile only when there is something to run
+            fn = trial_function(scenario, policy, seed)
+            t0 = time.perf_counter()
+            compiled = fn.lower(trial_key(seed, 0), jnp.int32(0)).compile()
+            compile_s = time.perf_counter() - t0
+            t_run = time.perf_counter()
         t1 = time.perf_counter()
         res = compiled(trial_key(seed, k), jnp.int32(k))
         res = jax.block_until_ready(res)
         per_trial.append(time.perf_counter() - t1)
         arrays = result_arrays(res)
         scores.append(arrays["ospa_fleet"])
-        if out is not None:
-            save_npz(out / "trials" / policy / f"{k:05d}.npz", arrays)
+        if path is not None:
+            save_npz(path, arrays)
         bar.update()
     return PolicyRun(
         policy=policy,
@@ -145,7 +156,23 @@ def run_policy(
         compile_s=compile_s,
         run_s=time.perf_counter() - t_run,
         per_trial_s=per_trial,
+        resumed=resumed,
     )
+
+
+def _load_finished(path: Path | None) -> np.ndarray | None:
+    """The fleet OSPA of a finished trial file, or None if there is none (or it is unreadable).
+
+    Files are written atomically (temporary name, then rename), so a file under its final name
+    is complete; an unreadable one (e.g. a disk error) is recomputed rather than trusted.
+    """
+    if path is None or not path.exists():
+        return None
+    try:
+        with np.load(path) as z:
+            return np.asarray(z["ospa_fleet"])
+    except (OSError, ValueError, KeyError, EOFError):
+        return None
 
 
 def summarize(
@@ -169,6 +196,7 @@ def summarize(
             "compile_s": r.compile_s,
             "run_s": r.run_s,
             "trial_s_median": float(np.median(r.per_trial_s)) if r.per_trial_s else float("nan"),
+            "resumed_trials": r.resumed,
         }
     return {
         "jaxmtt_version": _version(),
@@ -192,8 +220,16 @@ def run_experiment(
     seed: int,
     out: Path | None,
     progress: bool = True,
+    force: bool = False,
 ) -> dict[str, Any]:
-    """Run ``trials`` trials of every policy; write the trial files and ``summary.json``."""
+    """Run ``trials`` trials of every policy; write the trial files and ``summary.json``.
+
+    With an output directory, the run resumes: trials whose files exist are loaded, not
+    recomputed. The directory records the configuration hash (``config.json``); a different
+    configuration (scenario or seed) is refused unless ``force`` (then old trials are removed).
+    """
+    if out is not None:
+        _claim_directory(out, scenario, seed, force=force)
     t0 = time.perf_counter()
     runs = [
         run_policy(scenario, p, list(range(trials)), seed=seed, out=out, progress=progress)
@@ -203,6 +239,29 @@ def run_experiment(
     if out is not None:
         write_json(out / "summary.json", summary)
     return summary
+
+
+def _claim_directory(out: Path, scenario: Scenario, seed: int, *, force: bool) -> None:
+    """Record (or check) the configuration an output directory belongs to."""
+    import json
+    import shutil
+
+    ident = {"config_hash": scenario.config_hash(), "seed": seed}
+    path = out / "config.json"
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+            old_ident = {"config_hash": old.get("config_hash"), "seed": old.get("seed")}
+        except (OSError, ValueError):
+            old_ident = None
+        if old_ident != ident:
+            if not force:
+                raise ValueError(
+                    f"--out {out}: the directory holds results of a different configuration "
+                    f"({old_ident}, now {ident}); use another directory or --force to replace them"
+                )
+            shutil.rmtree(out / "trials", ignore_errors=True)
+    write_json(path, {**ident, "config": scenario.to_dict(resolved=True)})
 
 
 def _parse_policies(text: str) -> list[str]:
@@ -261,6 +320,7 @@ def run_command(args) -> int:
         seed=args.seed,
         out=out,
         progress=not args.quiet,
+        force=args.force,
     )
     for name, p in summary["policies"].items():
         print(
@@ -279,7 +339,8 @@ def add_run_parser(subparsers) -> None:
         help="run closed-loop trials of one or more policies",
         description="Run closed-loop trials on a scenario: per policy, the trial function is "
         "compiled once and run for every trial; each trial is written to "
-        "OUT/trials/<policy>/<trial>.npz and the per-epoch OSPA summary to OUT/summary.json.",
+        "OUT/trials/<policy>/<trial>.npz and the per-epoch OSPA summary to OUT/summary.json. "
+        "Rerunning into the same OUT resumes: finished trials are kept, not recomputed.",
     )
     p.add_argument(
         "--scenario",
@@ -296,4 +357,10 @@ def add_run_parser(subparsers) -> None:
     p.add_argument("--epochs", type=int, default=None, help="override the scenario's epochs")
     p.add_argument("--out", default=None, help="output directory (default: print only)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace the results in --out if they belong to a different configuration or seed "
+        "(without it such a run is refused; the same configuration resumes)",
+    )
     p.set_defaults(handler=run_command)
