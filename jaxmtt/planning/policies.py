@@ -30,7 +30,7 @@ import jax.numpy as jnp
 
 from jaxmtt.fleet import FleetParams, FleetState, Policy
 from jaxmtt.planning import de
-from jaxmtt.planning.base_policy import base_policy
+from jaxmtt.planning.base_policy import base_policy, info_traces
 from jaxmtt.planning.belief import Belief, belief_from_table
 from jaxmtt.planning.qvalue import PlanInputs, draw_samples, q_values_from_samples
 
@@ -70,8 +70,7 @@ def planning_belief(table, max_tracks: int) -> Belief:
     with the largest information (most certain, least worth planning for) are dropped.
     """
     b = belief_from_table(table)
-    info = jnp.trace(jnp.linalg.inv(b.cov), axis1=-2, axis2=-1)
-    key = jnp.where(b.valid, info, jnp.inf)
+    key = jnp.where(b.valid, info_traces(table), jnp.inf)
     order = jnp.argsort(key, stable=True)[:max_tracks]
     return Belief(b.mean[order], b.cov[order], b.valid[order])
 

@@ -68,13 +68,21 @@ def consensus_matrix(
     return A
 
 
-def _reward(omega: Float[Array, "n T 4 4"], valid, kind: str) -> Float[Array, ""]:
+def _reward(
+    omega: Float[Array, "n T 4 4"], counted, kind: str, cov: Float[Array, "n T 4 4"] | None = None
+) -> Float[Array, ""]:
+    """Reward of one step: mean over agents of the sum over the counted tracks (``[n, T]`` mask).
+
+    ``info_trace``: ``tr(Omega)``; ``pos_cov_trace``: ``-tr(P_pos)``, with ``P`` given or
+    ``Omega^-1``.
+    """
     if kind == "info_trace":
         per = jnp.trace(omega, axis1=-2, axis2=-1)
     else:
-        cov = jax.vmap(jax.vmap(psd_inv))(omega)
+        if cov is None:
+            cov = jax.vmap(jax.vmap(psd_inv))(omega)
         per = -(cov[..., 0, 0] + cov[..., 1, 1])
-    return jnp.mean(jnp.sum(jnp.where(valid[None, :], per, 0.0), axis=-1))
+    return jnp.mean(jnp.sum(jnp.where(counted, per, 0.0), axis=-1))
 
 
 def rollout_reference(
@@ -137,7 +145,7 @@ def rollout_reference(
         A = consensus_matrix(pos, cs.comm_range, cs.weights, cs.iterations)
         omega = symmetrize(jnp.einsum("ij,jtab->itab", A, omega))
         q = jnp.einsum("ij,jta->ita", A, q)
-        return (pos, omega, q), _reward(omega, valid, pl.reward)
+        return (pos, omega, q), _reward(omega, valid[None, :], pl.reward)
 
     _, rewards = jax.lax.scan(step, (inputs.agent_pos, omega, q), jnp.arange(pl.horizon))
     return jnp.sum(rewards)
@@ -195,12 +203,7 @@ def rollout_tracker(
             kk, tables, next_label, pos, y, vis, params, scenario, F, Q
         )
         omega = jax.vmap(jax.vmap(psd_inv))(tables.cov)
-        conf = tables.status == CONFIRMED
-        if pl.reward == "info_trace":
-            per = jnp.trace(omega, axis1=-2, axis2=-1)
-        else:
-            per = -(tables.cov[..., 0, 0] + tables.cov[..., 1, 1])
-        r = jnp.mean(jnp.sum(jnp.where(conf, per, 0.0), axis=-1))
+        r = _reward(omega, tables.status == CONFIRMED, pl.reward, cov=tables.cov)
         return (pos, tables, next_label), r
 
     keys = jax.random.split(key, pl.horizon)

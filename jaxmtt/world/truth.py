@@ -506,6 +506,7 @@ def levy_truth(
 # Replayed trajectories
 # --------------------------------------------------------------------------------------------
 
+
 def read_replay_csv(path: str | os.PathLike) -> dict[int, np.ndarray]:
     """Read and validate a replay CSV file with columns ``t,target,x,y``, grouped by target.
 
