@@ -281,6 +281,10 @@ class SensorConfig:
             _set(self, name, _float("sensor", name, getattr(self, name), lo=0.0, lo_open=True))
 
 
+#: Deletion rules for confirmed tracks (``tracker.confirmed_deletion``).
+CONFIRMED_DELETION = ("misses", "never")
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
     """Settings of every agent's tracker (JPDA + M-of-N track management).
@@ -298,7 +302,16 @@ class TrackerConfig:
         confirm_n: ... in the last ``confirm_n`` counted scans (2 of 3).
         delete_m: Deletion after ``delete_m`` misses ...
         delete_n: ... in the last ``delete_n`` counted scans (5 of 5).
-        max_pos_cov_trace: Delete a track whose position-covariance trace exceeds this (m^2).
+        max_pos_cov_trace: Delete a track whose position-covariance trace exceeds this (m^2),
+            > 0. It is what ends a *coasting* track (a confirmed track that no measurement
+            updates any more); a very large value (``1e9``) disables it in practice.
+        count_sigma: The counting rule's margin: a scan counts for a track when its predicted
+            position widened by ``count_sigma`` standard deviations per axis lies inside the FoV
+            (and outside occlusion), or when the track was detected; >= 0 (0 = the predicted
+            position alone).
+        confirmed_deletion: ``"misses"`` (the paper's M-of-N deletion of confirmed tracks) or
+            ``"never"`` (the authors' code: a confirmed track is only ended by
+            ``max_pos_cov_trace``).
         birth_vel_std: Standard deviation of the unknown velocity of a new track (m/s).
         birth_cov: Optional explicit 4x4 initial covariance of a new track (overrides the
             default ``blockdiag(R(z), birth_vel_std^2 I)``).
@@ -316,7 +329,9 @@ class TrackerConfig:
     confirm_n: int = 3
     delete_m: int = 5
     delete_n: int = 5
-    max_pos_cov_trace: float = 400.0
+    max_pos_cov_trace: float = 2000.0
+    count_sigma: float = 1.0
+    confirmed_deletion: str = "misses"
     birth_vel_std: float = 3.0
     birth_cov: tuple[tuple[float, ...], ...] | None = None
     hit_threshold: float = 0.5
@@ -349,6 +364,8 @@ class TrackerConfig:
             "max_pos_cov_trace",
             _float(o, "max_pos_cov_trace", self.max_pos_cov_trace, lo=0.0, lo_open=True),
         )
+        _set(self, "count_sigma", _float(o, "count_sigma", self.count_sigma, lo=0.0, hi=100.0))
+        check_choice(o, "confirmed_deletion", self.confirmed_deletion, CONFIRMED_DELETION)
         _set(
             self,
             "birth_vel_std",
@@ -941,6 +958,21 @@ class PlannerConfig:
             into this many slots; the most certain are dropped if there are more), in [1, 256].
         base_policy_sign: ``"toward"`` (fly toward the chosen track, our default) or ``"paper"``
             (the paper's printed equation, which points away from it).
+        search: Base policy with no track within ``d0``: ``"uncertain"`` (fly toward the most
+            uncertain track anywhere in the agent's picture) or ``"none"`` (hover).
+        coverage: Base policy of the closed loop with no track at all: ``"hover"`` or
+            ``"bounce"`` (straight flight reflected off the map's borders).
+        terminal: Terminal cost of the Q-value at the end of the horizon: ``"none"`` or
+            ``"mwtp"`` (the authors' multiple weighted trace penalty, see ``docs/planning.md``).
+        mwtp_gamma: Weight ``gamma`` of the MWTP penalty ``gamma * distance * tr(P_pos)``
+            (1/m^2 per m for the ``pos_cov_trace`` reward), >= 0.
+        rollout_alpha: How the imagined cameras use the sensing quality ``alpha``: ``"divide"``
+            (the paper's ``R = alpha R_0``, so ``R^-1 = R_0^-1 / alpha``) or ``"cancel"`` (the
+            authors' rollout multiplies ``R^-1`` by ``alpha``, which cancels it: every imagined
+            camera has ``alpha = 1``).
+        rollout_fusion: How the imagined sightings are fused: ``"consensus"`` (the closed
+            loop's consensus, ``W^L`` on the imagined proximity graph) or ``"central"`` (the
+            authors' rollout: every sighting adds its full information to one shared belief).
     """
 
     horizon: int = 5
@@ -955,6 +987,12 @@ class PlannerConfig:
     all_at_once_population_per_dim: int = 8
     belief_tracks: int = 6
     base_policy_sign: str = "toward"
+    search: str = "uncertain"
+    coverage: str = "hover"
+    terminal: str = "none"
+    mwtp_gamma: float = 0.5
+    rollout_alpha: str = "divide"
+    rollout_fusion: str = "consensus"
 
     def __post_init__(self) -> None:
         o = "planner"
@@ -977,6 +1015,19 @@ class PlannerConfig:
         )
         check_number(o, "belief_tracks", self.belief_tracks, lo=1, hi=256, integer=True)
         check_choice(o, "base_policy_sign", self.base_policy_sign, ("toward", "paper"))
+        check_choice(o, "search", self.search, ("uncertain", "none"))
+        check_choice(o, "coverage", self.coverage, ("hover", "bounce"))
+        check_choice(o, "terminal", self.terminal, ("none", "mwtp"))
+        _set(self, "mwtp_gamma", _float(o, "mwtp_gamma", self.mwtp_gamma, lo=0.0, hi=1e6))
+        check_choice(o, "rollout_alpha", self.rollout_alpha, ("divide", "cancel"))
+        check_choice(o, "rollout_fusion", self.rollout_fusion, ("consensus", "central"))
+        if self.rollout_fusion == "central" and self.fidelity == "tracker":
+            raise ConfigError(
+                o,
+                "rollout_fusion",
+                " = 'central' needs fidelity = 'information': the tracker fidelity runs the "
+                "closed loop's consensus (allowed: 'consensus' with fidelity = 'tracker')",
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """Fields as a JSON-ready dictionary."""

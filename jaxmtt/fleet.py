@@ -39,6 +39,7 @@ class FleetParams(NamedTuple):
         occ: Occlusion map.
         F: Target transition matrix over one sensing step.
         Q: Target process noise over one sensing step.
+        bounds: The map ``(x_min, x_max, y_min, y_max)`` (for the coverage pattern).
     """
 
     cams: CameraParams
@@ -48,6 +49,7 @@ class FleetParams(NamedTuple):
     occ: OcclusionMap
     F: Float[Array, "4 4"]
     Q: Float[Array, "4 4"]
+    bounds: Float[Array, "4"]
 
 
 class FleetState(NamedTuple):
@@ -87,6 +89,7 @@ def fleet_params(scenario: Scenario, dtype=jnp.float32) -> FleetParams:
         occ=OcclusionMap(occ.rects.astype(dtype), occ.polys.astype(dtype)),
         F=jnp.asarray(F, dtype),
         Q=jnp.asarray(Q, dtype),
+        bounds=jnp.asarray([*scenario.map.x_range, *scenario.map.y_range], dtype),
     )
 
 

@@ -112,13 +112,22 @@ def clip(u, v_max: float) -> np.ndarray:
     return u * (v_max / s) if s > v_max else u.copy()
 
 
-def base_velocity(p, track_pos, traces, valid, v0, d0, tau, sign="toward") -> np.ndarray:
-    """Closest-to-uncertain rule: argmin tr(Omega) among valid tracks within ``d0``."""
+def base_velocity(
+    p, track_pos, traces, valid, v0, d0, tau, sign="toward", search="uncertain"
+) -> np.ndarray:
+    """Closest-to-uncertain rule: argmin tr(Omega) among valid tracks within ``d0``.
+
+    ``search = "uncertain"``: with none within ``d0``, argmin among all valid tracks.
+    """
     best, best_tr = None, math.inf
     for t in range(len(track_pos)):
         d = math.dist(track_pos[t], p)
         if valid[t] and d <= d0 and traces[t] < best_tr:
             best, best_tr = t, traces[t]
+    if best is None and search == "uncertain":
+        for t in range(len(track_pos)):
+            if valid[t] and traces[t] < best_tr:
+                best, best_tr = t, traces[t]
     if best is None:
         return np.zeros(2)
     diff = np.asarray(track_pos[best], float) - np.asarray(p, float)
@@ -128,6 +137,30 @@ def base_velocity(p, track_pos, traces, valid, v0, d0, tau, sign="toward") -> np
     if sign == "paper":
         return -v0 * diff / dist
     return min(v0, dist / tau) * diff / dist
+
+
+def mwtp(y_end, visible, pos_trace, agent_pos, fov, gamma: float) -> float:
+    """The multiple weighted trace penalty, as a loop (``docs/planning.md``).
+
+    Candidates: visible sampled targets outside every FoV; in decreasing trace order (ties: lower
+    index first) each goes to the agent with the smallest distance + distance already given.
+    """
+    cands = []
+    for t in range(len(y_end)):
+        if not visible[t]:
+            continue
+        if any(in_fov(agent_pos[i], y_end[t], fov[i]) for i in range(len(agent_pos))):
+            continue
+        cands.append(t)
+    cands.sort(key=lambda t: -pos_trace[t])  # sorted() is stable
+    given = [0.0] * len(agent_pos)
+    total = 0.0
+    for t in cands:
+        dists = [math.dist(y_end[t], agent_pos[i]) for i in range(len(agent_pos))]
+        k = min(range(len(agent_pos)), key=lambda i: dists[i] + given[i])
+        total += gamma * dists[k] * pos_trace[t]
+        given[k] += dists[k]
+    return total
 
 
 # ---------------------------------------------------------------------------------------------
@@ -144,13 +177,17 @@ def world_from_scenario(scenario) -> dict:
         horizon=pl.horizon,
         reward=pl.reward,
         sign=pl.base_policy_sign,
+        search=pl.search,
+        terminal=pl.terminal,
+        gamma=pl.mwtp_gamma,
+        fusion=pl.rollout_fusion,
         comm_range=cs.comm_range,
         weights=cs.weights,
         iterations=cs.iterations,
         rects=[tuple(r) for r in scenario.map.rects],
         polygons=[[tuple(v) for v in g] for g in scenario.map.polygons],
         fov=[a.sensor.fov for a in scenario.agents],
-        alpha=[a.sensor.alpha for a in scenario.agents],
+        alpha=[1.0 if pl.rollout_alpha == "cancel" else a.sensor.alpha for a in scenario.agents],
         r0=[a.sensor.r0 for a in scenario.agents],
         v_max=[a.v_max for a in scenario.agents],
         v0=[a.v0 for a in scenario.agents],
@@ -176,7 +213,9 @@ def rollout(u, traj, mean, cov, valid, agent_pos, w: dict) -> float:
             else:
                 tp = [(np.linalg.inv(Om[i][t]) @ q[i][t])[:2] for t in range(T)]
                 tr = [np.trace(Om[i][t]) for t in range(T)]
-                a = base_velocity(pos[i], tp, tr, valid, w["v0"][i], w["d0"][i], tau, w["sign"])
+                a = base_velocity(
+                    pos[i], tp, tr, valid, w["v0"][i], w["d0"][i], tau, w["sign"], w["search"]
+                )
             acts.append(clip(a, w["v_max"][i]))
         pos = [pos[i] + tau * acts[i] for i in range(n)]
         # 3. predict
@@ -189,6 +228,8 @@ def rollout(u, traj, mean, cov, valid, agent_pos, w: dict) -> float:
                 Om[i][t] = np.linalg.inv(P)
                 q[i][t] = Om[i][t] @ x
         # 4. observe the sampled positions (noise free)
+        J = [[np.zeros((4, 4)) for _ in range(T)] for _ in range(n)]
+        g = [[np.zeros(4) for _ in range(T)] for _ in range(n)]
         for i in range(n):
             for t in range(T):
                 y = np.asarray(traj[k + 1][t][:2], float)
@@ -197,12 +238,23 @@ def rollout(u, traj, mean, cov, valid, agent_pos, w: dict) -> float:
                 if not in_fov(pos[i], y, w["fov"][i]):
                     continue
                 Rinv = np.linalg.inv(noise_cov(pos[i], y, w["alpha"][i], w["r0"][i]))
-                Om[i][t] = Om[i][t] + H.T @ Rinv @ H
-                q[i][t] = q[i][t] + H.T @ Rinv @ y
-        # 5. consensus
-        A = consensus_matrix(pos, w["comm_range"], w["weights"], w["iterations"])
-        Om = [[sum(A[i, j] * Om[j][t] for j in range(n)) for t in range(T)] for i in range(n)]
-        q = [[sum(A[i, j] * q[j][t] for j in range(n)) for t in range(T)] for i in range(n)]
+                J[i][t] = H.T @ Rinv @ H
+                g[i][t] = H.T @ Rinv @ y
+        if w["fusion"] == "central":
+            # one shared belief gets every sighting's full information
+            for i in range(n):
+                for t in range(T):
+                    Om[i][t] = Om[i][t] + sum(J[j][t] for j in range(n))
+                    q[i][t] = q[i][t] + sum(g[j][t] for j in range(n))
+        else:
+            for i in range(n):
+                for t in range(T):
+                    Om[i][t] = Om[i][t] + J[i][t]
+                    q[i][t] = q[i][t] + g[i][t]
+            # 5. consensus
+            A = consensus_matrix(pos, w["comm_range"], w["weights"], w["iterations"])
+            Om = [[sum(A[i, j] * Om[j][t] for j in range(n)) for t in range(T)] for i in range(n)]
+            q = [[sum(A[i, j] * q[j][t] for j in range(n)) for t in range(T)] for i in range(n)]
         # 6. reward
         per_agent = []
         for i in range(n):
@@ -217,6 +269,16 @@ def rollout(u, traj, mean, cov, valid, agent_pos, w: dict) -> float:
                     s -= C[0, 0] + C[1, 1]
             per_agent.append(s)
         total += sum(per_agent) / n
+    if w["terminal"] == "mwtp":
+        y_end = [np.asarray(traj[w["horizon"]][t][:2], float) for t in range(T)]
+        vis = [
+            bool(valid[t]) and not occluded(w["rects"], w["polygons"], y_end[t]) for t in range(T)
+        ]
+        ptr = []
+        for t in range(T):
+            covs = [np.linalg.inv(Om[i][t]) for i in range(n)]
+            ptr.append(sum(C[0, 0] + C[1, 1] for C in covs) / n)
+        total -= mwtp(y_end, vis, ptr, pos, w["fov"], w["gamma"])
     return total
 
 

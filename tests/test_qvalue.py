@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import math
 
 import _numpy_qvalue as ref
 import jax
@@ -105,6 +106,8 @@ def make_scenario(
     fidelity="information",
     sim=None,
     tracker=None,
+    d0=None,
+    **planner,
 ):
     pl = dataclasses.replace(
         BASE.planner,
@@ -113,12 +116,17 @@ def make_scenario(
         reward=reward,
         fidelity=fidelity,
         base_policy_sign=sign,
+        **planner,
     )
     cs = dataclasses.replace(
         BASE.consensus, comm_range=comm_range, iterations=iterations, weights=weights
     )
+    agents = BASE.agents
+    if d0 is not None:  # a base-policy radius for every agent
+        agents = tuple(dataclasses.replace(a, d0=d0) for a in agents)
     return dataclasses.replace(
         BASE,
+        agents=agents,
         planner=pl,
         consensus=cs,
         map=dataclasses.replace(BASE.map, polygons=polygons),
@@ -278,6 +286,109 @@ def test_edge_geometry_matches_numpy_loop(x64, impl, reward):
     np.testing.assert_allclose(np.asarray(got), want, rtol=1e-5)
 
 
+#: Planner settings beyond the paper's (terminal cost, central fusion, alpha model, search), on
+#: the shared (d_c = 200) and the per-agent (d_c = 22) paths of the fused kernel.
+EXTRA = [
+    dict(terminal="mwtp", mwtp_gamma=0.5),
+    dict(terminal="mwtp", mwtp_gamma=0.05, rollout_alpha="cancel"),
+    dict(rollout_fusion="central"),
+    dict(rollout_fusion="central", terminal="mwtp", rollout_alpha="cancel"),
+    dict(search="none", d0=6.0),
+    dict(search="uncertain", d0=6.0),
+]
+EXTRA_CASES = [
+    (r, d, kw) for r in ("pos_cov_trace", "info_trace") for d in (200.0, 22.0) for kw in EXTRA
+]
+EXTRA_IDS = [
+    f"{r}-dc{d:g}-" + "-".join(f"{k}={v}" for k, v in kw.items()) for r, d, kw in EXTRA_CASES
+]
+
+
+@pytest.mark.parametrize("impl", ["reference", "fused"])
+@pytest.mark.parametrize("case", EXTRA_CASES, ids=EXTRA_IDS)
+def test_planner_settings_match_numpy_loop(x64, impl, case):
+    reward, d_c, kw = case
+    sc = make_scenario(reward=reward, comm_range=d_c, weights="metropolis", **kw)
+    got = q_values_from_samples(
+        jnp.asarray(TRAJS), None, plan_inputs(sc), jnp.asarray(U), sc, impl=impl
+    )
+    want = numpy_q(sc)
+    assert np.all(np.isfinite(want))
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-5)
+
+
+def test_planner_settings_change_the_numbers(x64):
+    # each setting of EXTRA changes Q in the test world (the comparisons above are not vacuous)
+    plain = numpy_q(make_scenario(reward="pos_cov_trace", comm_range=22.0))
+    for kw in EXTRA:
+        other = numpy_q(make_scenario(reward="pos_cov_trace", comm_range=22.0, **kw))
+        assert np.max(np.abs(other - plain)) > 1e-6 * np.max(np.abs(plain)), kw
+
+
+def test_mwtp_matches_hand_computation():
+    # two agents 10 m apart on the x axis, FoV 4 m; three visible targets outside both FoVs
+    agents = np.array([[0.0, 0.0], [10.0, 0.0]])
+    y = np.array([[0.0, 6.0], [1.0, 0.0], [10.0, 3.0]])
+    traces = np.array([10.0, 50.0, 20.0])
+    visible = np.array([True, True, True])
+    fov = [4.0, 4.0]
+    # order 1 (50), 2 (20), 0 (10): target 1 (1 m inside agent 0's FoV? |dx| = 1 <= 2: seen!)
+    got = ref.mwtp(y, visible, traces, agents, fov, 0.5)
+    # target 1 is in agent 0's FoV: no penalty. Target 2 -> agent 1 (3 m): 0.5 * 3 * 20 = 30.
+    # target 0 -> agent 0 (6 m, nothing given yet) vs agent 1 (11.66 + 3): 0.5 * 6 * 10 = 30.
+    assert got == pytest.approx(60.0)
+    from jaxmtt.planning.rollout_model import mwtp_penalty
+
+    lib = mwtp_penalty(
+        jnp.asarray(y[:, 0]),
+        jnp.asarray(y[:, 1]),
+        jnp.asarray(visible),
+        jnp.asarray(traces),
+        jnp.asarray(agents[:, 0]),
+        jnp.asarray(agents[:, 1]),
+        jnp.asarray(fov) / 2,
+        0.5,
+    )
+    assert float(lib) == pytest.approx(60.0)
+    # the distance already given counts: both targets beside agent 0, agent 1 far
+    y2 = np.array([[0.0, 5.0], [0.0, -5.0]])
+    tr2 = np.array([4.0, 2.0])
+    # target 0 -> agent 0 (5 m); target 1: agent 0 has 5 + 5 = 10 < agent 1's 11.18 -> agent 0
+    assert ref.mwtp(y2, [True, True], tr2, agents, fov, 1.0) == pytest.approx(5 * 4 + 5 * 2)
+    far = np.array([[0.0, 0.0], [3.0, -9.0]])  # agent 1 at 4.24 from target 1: it takes it
+    want = 5 * 4 + math.hypot(3.0, 4.0) * 2
+    assert ref.mwtp(y2, [True, True], tr2, far, fov, 1.0) == pytest.approx(want)
+    lib2 = mwtp_penalty(
+        jnp.asarray(y2[:, 0]),
+        jnp.asarray(y2[:, 1]),
+        jnp.asarray([True, True]),
+        jnp.asarray(tr2),
+        jnp.asarray(far[:, 0]),
+        jnp.asarray(far[:, 1]),
+        jnp.asarray(fov) / 2,
+        1.0,
+    )
+    assert float(lib2) == pytest.approx(want)
+
+
+@pytest.mark.parametrize("reward", ["info_trace", "pos_cov_trace"])
+def test_both_rewards_prefer_seeing_the_uncertain_target(x64, reward):
+    # an uncertain track straight ahead of agent 0: flying to it must score higher than flying
+    # away, for both reward signs (Q is maximised; pos_cov_trace is minus a cost)
+    sc = make_scenario(reward=reward, comm_range=200.0)
+    mean = np.array([[25.0, 0.0, 0.0, 0.0]])
+    cov = np.diag([30.0, 30.0, 1.0, 1.0])[None]
+    belief = Belief(jnp.asarray(mean), jnp.asarray(cov), jnp.asarray([True]))
+    inputs = PlanInputs(belief, jnp.asarray(START), fleet_params(sc, jnp.float64))
+    # agent 0 at (25, 10): toward (0, -5) ends at (25, 5), the target 5 m below; away ends at 15
+    cands = np.zeros((2, 3, 2))
+    cands[0, 0] = (0.0, -5.0)
+    cands[1, 0] = (0.0, 5.0)
+    trajs = np.repeat(mean[None, None], N + 1, axis=1).repeat(S, axis=0)  # the target stands
+    q = np.asarray(q_values_from_samples(jnp.asarray(trajs), None, inputs, jnp.asarray(cands), sc))
+    assert q[0] > q[1], q
+
+
 @pytest.mark.parametrize("sign", ["toward", "paper"])
 def test_base_velocity_matches_numpy(x64, sign):
     rng = np.random.default_rng(3)
@@ -295,18 +406,25 @@ def test_base_velocity_matches_numpy(x64, sign):
             traces[2], valid[2] = 0.01, True
         if trial == 2:
             valid[:] = False  # nothing eligible: hover
-        got = base_velocity(
-            jnp.asarray(p),
-            jnp.asarray(tracks),
-            jnp.asarray(traces),
-            jnp.asarray(valid),
-            v0=v0,
-            d0=d0,
-            period=tau,
-            sign=sign,
-        )
-        want = ref.base_velocity(p, tracks, traces, valid, v0, d0, tau, sign)
-        np.testing.assert_allclose(np.asarray(got), want, rtol=1e-12, atol=1e-12)
+        if trial == 3:
+            tracks[valid] = p + 20.0  # nothing within d0: search flies to the most uncertain
+        for search in ("uncertain", "none"):
+            got = base_velocity(
+                jnp.asarray(p),
+                jnp.asarray(tracks),
+                jnp.asarray(traces),
+                jnp.asarray(valid),
+                v0=v0,
+                d0=d0,
+                period=tau,
+                sign=sign,
+                search=search,
+            )
+            want = ref.base_velocity(p, tracks, traces, valid, v0, d0, tau, sign, search)
+            np.testing.assert_allclose(np.asarray(got), want, rtol=1e-12, atol=1e-12)
+            if trial == 3:
+                moving = np.linalg.norm(np.asarray(got)) > 0
+                assert moving == (search == "uncertain")
 
 
 def test_candidates_are_distinguished(x64):

@@ -13,7 +13,18 @@ Two deliberate departures from the printed formula, both settings:
   the agent stops on top of the track instead of flying past it (a pure ``v0`` command would
   oscillate around a slow target).
 
-With no eligible track the agent hovers (zero velocity).
+Two settings cover what the paper leaves open, the agent with nothing within ``d0``:
+
+* ``search`` (``planner.search``): ``"uncertain"`` (default) flies toward the most uncertain
+  eligible track *anywhere* in the agent's picture (a coasting track the fleet has lost sight of,
+  say); ``"none"`` hovers, as the authors' code does.
+* ``coverage`` (``planner.coverage``, closed loop only): with no track at all, ``"hover"``
+  (default) or ``"bounce"``: fly straight at ``v0`` and reflect off the map's borders (shrunk by
+  half the FoV so the camera stays over the map), like a billiard ball, from a heading that
+  differs per agent (:func:`coverage_velocity`). The imagined base policy inside the Q-value
+  needs no coverage: with an empty belief every candidate has the same Q.
+
+So with ``search = "uncertain"`` an agent never hovers while its picture holds a track.
 """
 
 from __future__ import annotations
@@ -30,6 +41,10 @@ if TYPE_CHECKING:
     from jaxtyping import Array, Bool, Float
 
 SIGNS = ("toward", "paper")
+#: ``planner.search`` choices (no track within ``d0``).
+SEARCH = ("uncertain", "none")
+#: ``planner.coverage`` choices (no track at all).
+COVERAGE = ("hover", "bounce")
 
 
 def check_sign(sign: str) -> None:
@@ -48,6 +63,7 @@ def base_velocity(
     d0: float | Float[Array, ""],
     period: float,
     sign: str = "toward",
+    search: str = "uncertain",
 ) -> Float[Array, "2"]:
     """Base-policy velocity of one agent from track positions and information traces.
 
@@ -60,14 +76,20 @@ def base_velocity(
         d0: Radius within which tracks are considered (m).
         period: Control period (s), for the no-overshoot speed limit.
         sign: ``"toward"`` (default) or ``"paper"`` (the printed, reversed formula).
+        search: ``"uncertain"``: with no eligible track within ``d0``, the most uncertain
+            eligible track anywhere; ``"none"``: hover then.
 
     Returns:
-        The commanded velocity ``[2]``.
+        The commanded velocity ``[2]`` (zero when no track qualifies).
     """
     check_sign(sign)
     d = track_pos - agent_pos
     dist = jnp.sqrt(jnp.sum(d * d, axis=-1))
     ok = eligible & (dist <= d0)
+    if search == "uncertain":
+        ok = jnp.where(jnp.any(ok), ok, eligible)
+    elif search != "none":
+        raise ValueError(f"search = {search!r} is not allowed: choose one of {list(SEARCH)}")
     big = jnp.asarray(jnp.finfo(info_trace.dtype).max, info_trace.dtype)
     t_star = jnp.argmin(jnp.where(ok, info_trace, big))
     has = jnp.any(ok)
@@ -86,6 +108,37 @@ def info_traces(table: TrackTable) -> Float[Array, " T"]:
     return jax.vmap(lambda P: jnp.trace(psd_inv(P)))(table.cov)
 
 
+def coverage_velocity(
+    agent_pos: Float[Array, "2"],
+    agent_vel: Float[Array, "2"],
+    heading0: Float[Array, ""],
+    fov: Float[Array, ""],
+    *,
+    bounds: Float[Array, "4"],
+    v0: float | Float[Array, ""],
+    period: float,
+) -> Float[Array, "2"]:
+    """The ``"bounce"`` coverage pattern: straight at ``v0``, reflected off the map's borders.
+
+    The direction is the agent's current velocity (``heading0`` when it hovers); a component is
+    reversed when one control period would carry the agent past the border of the map shrunk by
+    half the FoV (``bounds = (x_min, x_max, y_min, y_max)``; a map narrower than the FoV shrinks
+    to its centre line). Stateless: the velocity carries the pattern from one epoch to the next.
+    """
+    speed = jnp.sqrt(jnp.sum(agent_vel * agent_vel))
+    unit0 = jnp.stack([jnp.cos(heading0), jnp.sin(heading0)]).astype(agent_pos.dtype)
+    unit = jnp.where(speed > 0, agent_vel / jnp.where(speed > 0, speed, 1.0), unit0)
+    v = v0 * unit
+    half = 0.5 * fov
+    lo = jnp.stack([bounds[0], bounds[2]]) + half
+    hi = jnp.stack([bounds[1], bounds[3]]) - half
+    mid = 0.5 * (jnp.stack([bounds[0], bounds[2]]) + jnp.stack([bounds[1], bounds[3]]))
+    lo, hi = jnp.minimum(lo, mid), jnp.maximum(hi, mid)
+    nxt = agent_pos + period * v
+    flip = ((nxt > hi) & (v > 0)) | ((nxt < lo) & (v < 0))
+    return jnp.where(flip, -v, v)
+
+
 def base_policy(
     agent_pos: Float[Array, "2"],
     table: TrackTable,
@@ -94,6 +147,7 @@ def base_policy(
     d0: float | Float[Array, ""],
     period: float,
     sign: str = "toward",
+    search: str = "uncertain",
 ) -> Float[Array, "2"]:
     """:func:`base_velocity` on an agent's (post-consensus) track table."""
     return base_velocity(
@@ -105,4 +159,5 @@ def base_policy(
         d0=d0,
         period=period,
         sign=sign,
+        search=search,
     )

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxmtt.planning.belief import period_model
+from jaxmtt.planning.rollout_model import mwtp_penalty, rollout_params
 
 if TYPE_CHECKING:
     from jaxtyping import Array, Float
@@ -162,19 +163,26 @@ def q_values_fused(
     update by Woodbury (one 2x2 inverse), and one 4x4 inverse per step for the information
     trace. Otherwise it carries one belief per agent and mixes them with ``W^L``
     (:func:`_q_per_agent`). Both give the numbers of the reference implementation.
+
+    With ``planner.rollout_fusion = "central"`` there is one belief by construction (every
+    sighting adds its full information to it): the shared path with weight 1 instead of 1/n.
     """
     cs, pl = scenario.consensus, scenario.planner
+    inputs = inputs._replace(params=rollout_params(inputs.params, scenario))
+    if pl.rollout_fusion == "central":
+        return _q_shared(trajs, inputs, first_actions, scenario, weight=1.0)
     if cs.iterations == 0:
         return _q_per_agent(trajs, inputs, first_actions, scenario)
-    tau = scenario.sim.dt * scenario.sim.steps_per_epoch
+    tau = scenario.sim.period
     pos = inputs.agent_pos
     d = pos[:, None, :] - pos[None, :, :]
     spread = jnp.sqrt(jnp.max(jnp.sum(d * d, axis=-1)))
     reach = 2.0 * tau * pl.horizon * jnp.max(inputs.params.v_max)
     complete = spread + reach <= cs.comm_range
+    n = first_actions.shape[1]
     return jax.lax.cond(
         complete,
-        lambda: _q_shared(trajs, inputs, first_actions, scenario),
+        lambda: _q_shared(trajs, inputs, first_actions, scenario, weight=1.0 / n),
         lambda: _q_per_agent(trajs, inputs, first_actions, scenario),
     )
 
@@ -192,14 +200,17 @@ def _setup(trajs, inputs, first_actions, scenario):
     return px, py, ux, uy, ys
 
 
-def _base_action(mx, my, tr_om, px, py, valid, params, tau, sign, dtype):
+def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl, dtype):
     """Base policy of every agent on track positions/information traces ``[n or 1, T, B]``."""
+    sign = pl.base_policy_sign
     T = tr_om.shape[1]
     v0 = params.v0[:, None]
     d0 = params.d0[:, None, None]
     dx, dy = mx - px[:, None, :], my - py[:, None, :]
     dist = jnp.sqrt(dx * dx + dy * dy)
     ok = valid & (dist <= d0)
+    if pl.search == "uncertain":
+        ok = jnp.where(jnp.any(ok, axis=1, keepdims=True), ok, valid)
     big = jnp.asarray(jnp.finfo(dtype).max, dtype)
     pick = jnp.argmin(jnp.where(ok, tr_om, big), axis=1)  # [n, B]
     onehot = jnp.arange(T)[None, :, None] == pick[:, None, :]
@@ -263,14 +274,18 @@ def _trace_inv_sym4(m: Sym4) -> Array:
     return (sd + sa + sd * kk_a - 2.0 * sb * kk_b + sa * kk_d) * r + d_inv.a + d_inv.d
 
 
-def _q_shared(trajs, inputs, first_actions, scenario):
-    """One belief per track (complete graph, see :func:`q_values_fused`)."""
+def _q_shared(trajs, inputs, first_actions, scenario, *, weight: float):
+    """One belief per track (complete graph or central fusion, see :func:`q_values_fused`).
+
+    ``weight`` multiplies every agent's sighting information: ``1/n`` for the consensus average,
+    1 for central fusion.
+    """
     belief, params = inputs.belief, inputs.params
     pl = scenario.planner
     dtype = belief.mean.dtype
     P = first_actions.shape[0]
     S = trajs.shape[0]
-    tau = scenario.sim.dt * scenario.sim.steps_per_epoch
+    tau = scenario.sim.period
     _, Qn = period_model(scenario)
     qa, qb, qc = float(Qn[0, 0]), float(Qn[0, 2]), float(Qn[2, 2])
     valid = belief.valid[None, :, None]
@@ -295,13 +310,13 @@ def _q_shared(trajs, inputs, first_actions, scenario):
                 valid,
                 params,
                 tau,
-                pl.base_policy_sign,
+                pl,
                 dtype,
             )
         px, py = _move(px, py, ax, ay, v_max, tau)
         mean = (mean[0] + tau * mean[2], mean[1] + tau * mean[3], mean[2], mean[3])
         cov = _predict_cov(cov, tau, qa, qb, qc)
-        J = _mean_obs_info(yx, yy, px, py, vk, cams)
+        J = _weighted_obs_info(yx, yy, px, py, vk, cams, weight)
         tr_om = _trace_inv_sym4(cov) + J.a + J.d
         cov, mean = _woodbury_update(cov, mean, J, yx, yy)
         if pl.reward == "info_trace":
@@ -317,7 +332,18 @@ def _q_shared(trajs, inputs, first_actions, scenario):
     if pl.horizon > 1:
         xs = (ys[2:, :, 0], ys[2:, :, 1], vis[2:], None, None)
         carry, _ = jax.lax.scan(step, carry, xs, unroll=_UNROLL)
-    return jnp.mean(carry[-1].reshape(P, S), axis=1)
+    px, py, cov, _, _, total = carry
+    total = total - _terminal(ys[-1], vis[-1], cov.pp.a + cov.pp.d, px, py, params, pl)
+    return jnp.mean(total.reshape(P, S), axis=1)
+
+
+def _terminal(y, vis, pos_trace, px, py, params, pl):
+    """``planner.terminal`` at the end of the horizon, ``[B]`` (``y [T, 2, B]``)."""
+    if pl.terminal == "none":
+        return 0.0
+    return mwtp_penalty(
+        y[:, 0], y[:, 1], vis, pos_trace, px, py, 0.5 * params.cams.fov, pl.mwtp_gamma
+    )
 
 
 def _woodbury_update(cov: Sym4, mean, J: Sym2, yx, yy):
@@ -362,8 +388,10 @@ def _visible_samples(trajs, occ, P: int) -> Array:
     return jnp.tile(_visible(occ, yx, yy), (1, 1, P))
 
 
-def _mean_obs_info(yx, yy, px, py, vis, cams) -> Sym2:
-    """Fleet average of the agents' sighting information ``mean_i H^T R_i^-1 H`` ``[T, B]``.
+def _weighted_obs_info(yx, yy, px, py, vis, cams, weight: float) -> Sym2:
+    """Weighted sum of the agents' sighting information ``w sum_i H^T R_i^-1 H`` ``[T, B]``.
+
+    ``w = 1/n`` is the fleet average (consensus on a complete graph), ``w = 1`` central fusion.
 
     ``R^-1 = G diag(1/a, 1/b) G^T / alpha`` with ``a = 0.1 r``, ``b = pi a``, ``G`` the rotation
     to the line of sight: with ``c^2 = dx^2 / d^2`` and ``cs = dx dy / d^2`` the entries are
@@ -381,7 +409,8 @@ def _mean_obs_info(yx, yy, px, py, vis, cams) -> Sym2:
         c2 = jnp.where(pos, dx * dx * inv_d2, 1.0)
         cs = dx * dy * inv_d2
         r = jnp.maximum(jnp.sqrt(d2), cams.r0[i])
-        ia = jnp.where(seen, (10.0 / n) / (cams.alpha[i] * r), 0.0)
+        # 1 / (alpha * 0.1 r), the along-range entry of R^-1, weighted
+        ia = jnp.where(seen, weight / (cams.alpha[i] * 0.1 * r), 0.0)
         delta = ia * (1.0 - 1.0 / jnp.pi)  # ia - ib
         e = (ia - delta + c2 * delta, cs * delta, ia - c2 * delta)
         acc = e if acc is None else tuple(a + b for a, b in zip(acc, e, strict=True))
@@ -401,7 +430,7 @@ def _q_per_agent(
     S, T = trajs.shape[0], trajs.shape[2]
     P, n = first_actions.shape[0], first_actions.shape[1]
     B = P * S
-    tau = scenario.sim.dt * scenario.sim.steps_per_epoch
+    tau = scenario.sim.period
     _, Qn = period_model(scenario)
     qa, qb, qc = float(Qn[0, 0]), float(Qn[0, 2]), float(Qn[2, 2])
     valid = belief.valid[None, :, None]  # [1, T, 1]
@@ -421,9 +450,7 @@ def _q_per_agent(
         mean = _matvec4(cov, q)
         if ax is None:
             tr_om = omega.pp.a + omega.pp.d + omega.vv.a + omega.vv.d
-            ax, ay = _base_action(
-                mean[0], mean[1], tr_om, px, py, valid, params, tau, pl.base_policy_sign, dtype
-            )
+            ax, ay = _base_action(mean[0], mean[1], tr_om, px, py, valid, params, tau, pl, dtype)
         px, py = _move(px, py, ax, ay, v_max, tau)
         # predict (covariance form) and back to information form
         mean = (mean[0] + tau * mean[2], mean[1] + tau * mean[3], mean[2], mean[3])
@@ -473,7 +500,9 @@ def _q_per_agent(
         xs = (ys[2:, :, 0], ys[2:, :, 1], vis[2:], None, None)
         carry, _ = jax.lax.scan(step, carry, xs, unroll=_UNROLL)
     px, py, omega, q, total = carry
-    total = total + mix_reward(px, py, omega, q)[-1]
+    cov, _, _, r = mix_reward(px, py, omega, q)
+    pos_trace = _lsum(cov.pp.a + cov.pp.d, 0) / n  # fleet mean [T, B]
+    total = total + r - _terminal(ys[-1], vis[-1], pos_trace, px, py, params, pl)
     return jnp.mean(total.reshape(P, S), axis=1)
 
 

@@ -30,24 +30,39 @@ import jax.numpy as jnp
 
 from jaxmtt.fleet import FleetParams, FleetState, Policy
 from jaxmtt.planning import de
-from jaxmtt.planning.base_policy import base_policy, info_traces
+from jaxmtt.planning.base_policy import base_policy, coverage_velocity, info_traces
 from jaxmtt.planning.belief import Belief, belief_from_table
 from jaxmtt.planning.qvalue import PlanInputs, draw_samples, q_values_from_samples
+from jaxmtt.types import CONFIRMED
 
 if TYPE_CHECKING:
     from jaxmtt.config import Scenario
 
 
 def base_policy_decide(scenario: Scenario) -> Policy:
-    """The paper's base policy for every agent, on its own post-consensus tracks."""
-    period = scenario.sim.dt * scenario.sim.steps_per_epoch
-    sign = scenario.planner.base_policy_sign
+    """The paper's base policy for every agent, on its own post-consensus tracks.
+
+    With ``planner.search = "uncertain"`` an agent with no track within ``d0`` flies toward the
+    most uncertain track of its picture; with ``planner.coverage = "bounce"`` an agent with no
+    track at all flies the coverage pattern (``jaxmtt.planning.base_policy``).
+    """
+    pl = scenario.planner
+    period = scenario.sim.period
+    n = len(scenario.agents)
 
     def decide(key: jax.Array, state: FleetState, params: FleetParams) -> jax.Array:
         del key
-        return jax.vmap(partial(base_policy, period=period, sign=sign))(
-            state.agents.pos, state.tables, v0=params.v0, d0=params.d0
-        )
+        u = jax.vmap(
+            partial(base_policy, period=period, sign=pl.base_policy_sign, search=pl.search)
+        )(state.agents.pos, state.tables, v0=params.v0, d0=params.d0)
+        if pl.coverage == "hover":
+            return u
+        heading0 = jnp.pi / 4 + 2 * jnp.pi * jnp.arange(n, dtype=u.dtype) / n
+        sweep = jax.vmap(
+            partial(coverage_velocity, bounds=params.bounds, period=period), in_axes=(0, 0, 0, 0)
+        )(state.agents.pos, state.agents.vel, heading0, params.cams.fov, v0=params.v0)
+        none = ~jnp.any(state.tables.status == CONFIRMED, axis=-1)
+        return jnp.where(none[:, None], sweep, u)
 
     return decide
 

@@ -29,13 +29,14 @@ from jaxmtt.fleet import FleetParams, observe_track_fuse
 from jaxmtt.models.motion import H_POS, clip_speed
 from jaxmtt.planning.base_policy import base_policy, base_velocity
 from jaxmtt.planning.belief import Belief, period_model, sample_trajectories
+from jaxmtt.planning.rollout_model import mwtp_penalty, rollout_params
 from jaxmtt.sensors.camera import in_fov, noise_cov
 from jaxmtt.types import CONFIRMED, TrackTable
 from jaxmtt.utils.linalg import inv2x2, psd_inv, symmetrize
 from jaxmtt.world.occlusion import occluded_batch
 
 if TYPE_CHECKING:
-    from jaxtyping import Array, Float
+    from jaxtyping import Array, Bool, Float
 
     from jaxmtt.config import Scenario
 
@@ -85,6 +86,30 @@ def _reward(
     return jnp.mean(jnp.sum(jnp.where(counted, per, 0.0), axis=-1))
 
 
+def terminal_cost(
+    y: Float[Array, "T 2"],
+    visible: Bool[Array, " T"],
+    pos_trace: Float[Array, " T"],
+    agent_pos: Float[Array, "n 2"],
+    params: FleetParams,
+    scenario: Scenario,
+) -> Float[Array, ""]:
+    """``planner.terminal`` of one rollout at the end of its horizon (0 for ``"none"``)."""
+    pl = scenario.planner
+    if pl.terminal == "none":
+        return jnp.zeros((), y.dtype)
+    return mwtp_penalty(
+        y[:, 0],
+        y[:, 1],
+        visible,
+        pos_trace,
+        agent_pos[:, 0],
+        agent_pos[:, 1],
+        0.5 * params.cams.fov,
+        pl.mwtp_gamma,
+    )
+
+
 def rollout_reference(
     first_action: Float[Array, "n 2"],
     traj: Float[Array, "N1 T 4"],
@@ -92,10 +117,11 @@ def rollout_reference(
     scenario: Scenario,
 ) -> Float[Array, ""]:
     """Sum of rewards of one imagined rollout, ``information`` fidelity (reference maths)."""
-    belief, params = inputs.belief, inputs.params
+    belief = inputs.belief
+    params = rollout_params(inputs.params, scenario)
     dtype = belief.mean.dtype
     pl, cs = scenario.planner, scenario.consensus
-    tau = scenario.sim.dt * scenario.sim.steps_per_epoch
+    tau = scenario.sim.period
     Fn, Qn = period_model(scenario)
     F, Q = jnp.asarray(Fn, dtype), jnp.asarray(Qn, dtype)
     H = jnp.asarray(H_POS, dtype)
@@ -111,7 +137,7 @@ def rollout_reference(
         cov = jax.vmap(jax.vmap(psd_inv))(omega)
         mean = jnp.einsum("ntij,ntj->nti", cov, q)
         base = jax.vmap(
-            partial(base_velocity, period=tau, sign=pl.base_policy_sign),
+            partial(base_velocity, period=tau, sign=pl.base_policy_sign, search=pl.search),
             in_axes=(0, 0, 0, None),
         )(
             pos,
@@ -141,14 +167,27 @@ def rollout_reference(
             return jnp.where(seen[:, None, None], J, 0.0), jnp.where(seen[:, None], g, 0.0)
 
         J, g = jax.vmap(observe)(pos, params.cams.fov, params.cams.alpha, params.cams.r0)
-        omega, q = omega + J, q + g
-        A = consensus_matrix(pos, cs.comm_range, cs.weights, cs.iterations)
-        omega = symmetrize(jnp.einsum("ij,jtab->itab", A, omega))
-        q = jnp.einsum("ij,jta->ita", A, q)
+        if pl.rollout_fusion == "central":
+            # one shared belief: every sighting adds its full information to it
+            omega, q = omega + jnp.sum(J, axis=0)[None], q + jnp.sum(g, axis=0)[None]
+        else:
+            omega, q = omega + J, q + g
+            A = consensus_matrix(pos, cs.comm_range, cs.weights, cs.iterations)
+            omega = symmetrize(jnp.einsum("ij,jtab->itab", A, omega))
+            q = jnp.einsum("ij,jta->ita", A, q)
         return (pos, omega, q), _reward(omega, valid[None, :], pl.reward)
 
-    _, rewards = jax.lax.scan(step, (inputs.agent_pos, omega, q), jnp.arange(pl.horizon))
-    return jnp.sum(rewards)
+    (pos, omega, _), rewards = jax.lax.scan(
+        step, (inputs.agent_pos, omega, q), jnp.arange(pl.horizon)
+    )
+    total = jnp.sum(rewards)
+    if pl.terminal == "none":
+        return total
+    cov = jax.vmap(jax.vmap(psd_inv))(omega)
+    pos_trace = jnp.mean(cov[..., 0, 0] + cov[..., 1, 1], axis=0)  # fleet mean [T]
+    y = traj[pl.horizon, :, :2]
+    vis = valid & ~occluded_batch(params.occ, y)
+    return total - terminal_cost(y, vis, pos_trace, pos, params, scenario)
 
 
 def _table_from_belief(belief: Belief, window: int) -> TrackTable:
@@ -174,10 +213,11 @@ def rollout_tracker(
 
     ``key`` drives the imagined scans; pass the same key for every candidate of a sample.
     """
-    belief, params = inputs.belief, inputs.params
+    belief = inputs.belief
+    params = rollout_params(inputs.params, scenario)
     dtype = belief.mean.dtype
     pl, tr, sim = scenario.planner, scenario.tracker, scenario.sim
-    tau = sim.dt * sim.steps_per_epoch
+    tau = sim.period
     Fn, Qn = period_model(scenario)
     F, Q = jnp.asarray(Fn, dtype), jnp.asarray(Qn, dtype)
     n = inputs.agent_pos.shape[0]
@@ -191,9 +231,9 @@ def rollout_tracker(
     def step(carry, xs):
         pos, tables, next_label = carry
         k, kk = xs
-        base = jax.vmap(partial(base_policy, period=tau, sign=pl.base_policy_sign))(
-            pos, tables, v0=params.v0, d0=params.d0
-        )
+        base = jax.vmap(
+            partial(base_policy, period=tau, sign=pl.base_policy_sign, search=pl.search)
+        )(pos, tables, v0=params.v0, d0=params.d0)
         act = jnp.where(k == 0, first_action, base)
         act = jax.vmap(clip_speed)(act, params.v_max)
         pos = pos + tau * act
@@ -207,10 +247,20 @@ def rollout_tracker(
         return (pos, tables, next_label), r
 
     keys = jax.random.split(key, pl.horizon)
-    _, rewards = jax.lax.scan(
+    (pos, tables, _), rewards = jax.lax.scan(
         step, (inputs.agent_pos, tables, next_label), (jnp.arange(pl.horizon), keys)
     )
-    return jnp.sum(rewards)
+    total = jnp.sum(rewards)
+    if pl.terminal == "none":
+        return total
+    # belief track t lives in slot t under label t while some agent still holds it
+    held = (tables.status[:, :T] == CONFIRMED) & (tables.label[:, :T] == jnp.arange(T))
+    ptr = tables.cov[:, :T, 0, 0] + tables.cov[:, :T, 1, 1]
+    count = jnp.sum(held, axis=0)
+    pos_trace = jnp.sum(jnp.where(held, ptr, 0.0), axis=0) / jnp.maximum(count, 1)
+    y = traj[pl.horizon, :, :2]
+    vis = belief.valid & (count > 0) & ~occluded_batch(params.occ, y)
+    return total - terminal_cost(y, vis, pos_trace, pos, params, scenario)
 
 
 def q_values_from_samples(

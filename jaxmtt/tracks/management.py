@@ -96,6 +96,8 @@ def confirm_and_delete(table: TrackTable, cfg: TrackerConfig) -> TrackTable:
     table = table._replace(status=status)
     failed_tentative = (status == TENTATIVE) & (table.n_counted >= cfg.confirm_n)
     missed = (status == CONFIRMED) & (misses_d >= cfg.delete_m)
+    if cfg.confirmed_deletion == "never":
+        missed = jnp.zeros_like(missed)
     pos_trace = table.cov[:, 0, 0] + table.cov[:, 1, 1]
     too_uncertain = occupied & ~(pos_trace <= cfg.max_pos_cov_trace)  # also catches NaN
     return clear_slots(table, occupied & (failed_tentative | missed | too_uncertain))

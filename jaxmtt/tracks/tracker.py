@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from jaxmtt.filters import jpda
 from jaxmtt.filters.kalman import innovation, predict
 from jaxmtt.models.motion import H_POS
-from jaxmtt.sensors.camera import CameraParams, in_fov, noise_cov_batch
+from jaxmtt.sensors.camera import CameraParams, noise_cov_batch
 from jaxmtt.tracks.management import birth, confirm_and_delete, record_scan
 from jaxmtt.types import EMPTY, Scan, TrackTable
 from jaxmtt.world.occlusion import OcclusionMap, occluded_batch
@@ -39,6 +39,28 @@ class ScanDiagnostics(NamedTuple):
     counted: Bool[Array, " T"]
     detected: Bool[Array, " T"]
     unclaimed: Bool[Array, " M"]
+
+
+def expected_in_view(
+    sensor_pos: Float[Array, "2"],
+    pred_pos: Float[Array, "T 2"],
+    pred_cov: Float[Array, "T 4 4"],
+    fov: Float[Array, ""],
+    count_sigma: float,
+) -> Bool[Array, " T"]:
+    """Whether the camera is expected to see each track: the counting rule's FoV test.
+
+    True when the predicted position, widened by ``count_sigma`` standard deviations per axis
+    (``sqrt(P_xx)``, ``sqrt(P_yy)``), lies inside the square FoV. With ``count_sigma = 0`` this is
+    the plain test of the predicted position; with 1 (the default) a track whose position is
+    uncertain on the scale of the FoV (a coasting track) is not expected to be seen, so a scan
+    that misses it is no evidence that the target is gone.
+    """
+    d = jnp.abs(pred_pos - sensor_pos)
+    sig = jnp.sqrt(jnp.maximum(jnp.stack([pred_cov[:, 0, 0], pred_cov[:, 1, 1]], axis=-1), 0.0))
+    half = 0.5 * fov
+    reach = d + count_sigma * sig
+    return (reach[:, 0] <= half) & (reach[:, 1] <= half)
 
 
 def tracker_step(
@@ -87,6 +109,7 @@ def tracker_step(
     mean, cov = jax.vmap(predict, in_axes=(0, 0, None, None))(table.mean, table.cov, F, Q)
     mean = jnp.where(occupied[:, None], mean, table.mean)
     cov = jnp.where(occupied[:, None, None], cov, table.cov)
+    pred_cov = cov
 
     pred_pos = mean[:, :2]
     R = noise_cov_batch(sensor_pos, pred_pos, cam)
@@ -110,7 +133,9 @@ def tracker_step(
     cov = jnp.where(occupied[:, None, None], upd_cov, cov)
     table = table._replace(mean=mean, cov=cov)
 
-    observable = in_fov(sensor_pos, pred_pos, cam.fov) & ~occluded_batch(occ, pred_pos)
+    observable = expected_in_view(sensor_pos, pred_pos, pred_cov, cam.fov, cfg.count_sigma) & ~(
+        occluded_batch(occ, pred_pos)
+    )
     detected = occupied & (1.0 - beta[:, 0] >= cfg.hit_threshold)
     counted = occupied & (observable | detected)
     table = record_scan(table, counted, detected)
