@@ -309,6 +309,12 @@ class TrackerConfig:
             position widened by ``count_sigma`` standard deviations per axis lies inside the FoV
             (and outside occlusion), or when the track was detected; >= 0 (0 = the predicted
             position alone).
+        coast_trace: A track whose predicted position-covariance trace exceeds this (m^2) is
+            *coasting* (no measurement has updated it for a while), > 0.
+        priority_gating: With ``true`` a coasting track, or one the camera is not expected to
+            see (hidden or out of view), may only take measurements that no other track gates:
+            no coalescence onto well-tracked neighbours (``docs/tracks.md``); ``false`` is plain
+            JPDA.
         confirmed_deletion: ``"misses"`` (the paper's M-of-N deletion of confirmed tracks) or
             ``"never"`` (the authors' code: a confirmed track is only ended by
             ``max_pos_cov_trace``).
@@ -331,6 +337,8 @@ class TrackerConfig:
     delete_n: int = 5
     max_pos_cov_trace: float = 2000.0
     count_sigma: float = 1.0
+    coast_trace: float = 25.0
+    priority_gating: bool = True
     confirmed_deletion: str = "misses"
     birth_vel_std: float = 3.0
     birth_cov: tuple[tuple[float, ...], ...] | None = None
@@ -365,6 +373,8 @@ class TrackerConfig:
             _float(o, "max_pos_cov_trace", self.max_pos_cov_trace, lo=0.0, lo_open=True),
         )
         _set(self, "count_sigma", _float(o, "count_sigma", self.count_sigma, lo=0.0, hi=100.0))
+        _set(self, "coast_trace", _float(o, "coast_trace", self.coast_trace, lo=0.0, lo_open=True))
+        check_bool(o, "priority_gating", self.priority_gating)
         check_choice(o, "confirmed_deletion", self.confirmed_deletion, CONFIRMED_DELETION)
         _set(
             self,

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from jaxmtt.cli import build_parser, main
@@ -160,6 +161,33 @@ def test_merge_refuses_mixed_configurations_and_report_writes_table(
     mean_all = float(cells[2].split("±")[0])
     assert mean_all == pytest.approx(summary["policies"]["base"]["ospa_overall_mean"], abs=0.006)
     assert "Machine:" in text and "JAX " in text and "Total wall time" in text
+    assert cells[4] == "n/a"  # "all held, t > 20 s" of a 4-epoch run
+    # "all held" after t = 2 s, against a loop over the trial files
+    from jaxmtt.experiments.report import held_fractions
+    from jaxmtt.experiments.results import load_results
+
+    res = load_results(a)
+    got = held_fractions(res, "base", after=2.0)
+    want = []
+    for k in res.trial_ids("base"):
+        d = res.trial("base", k)
+        fr = []
+        for e in (2, 3):  # epochs ending at t = 3 s and 4 s
+            s_end = (e + 1) * res.scenario.sim.steps_per_epoch
+            ok = True
+            for j in range(d["truth_pos"].shape[1]):
+                if not d["truth_exists"][s_end, j]:
+                    continue
+                near = any(
+                    d["tracks_status"][e, i, t] == 2
+                    and np.hypot(*(d["tracks_mean"][e, i, t, :2] - d["truth_pos"][s_end, j])) <= 10
+                    for i in range(d["tracks_status"].shape[1])
+                    for t in range(d["tracks_status"].shape[2])
+                )
+                ok = ok and near
+            fr.append(ok)
+        want.append(np.mean(fr))
+    np.testing.assert_allclose(got, want)
 
 
 def test_run_rejects_bad_execution_options(tmp_path, capsys):

@@ -213,3 +213,74 @@ def test_tracker_step_jitted_equals_unjitted():
         table, lab, _ = f(table, lab, s, jnp.asarray(p, jnp.float32))
     for a, b in zip(jax.tree.leaves(table), jax.tree.leaves(ref), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
+
+
+def _parallel_walkers(cfg):
+    """Two targets walk side by side at 1.5 m/s, 3 m apart; the lower one passes 6.7 s under a
+    strip. Returns per scan the labels and position traces of the confirmed tracks nearest each
+    target, the hidden scans and the final table."""
+    occ = make_occlusion([[0.0, 20.0, -1.0, 1.0]])
+    wide = CameraParams(fov=jnp.float32(60.0), alpha=jnp.float32(0.1), r0=jnp.float32(2.0))
+    step = jax.jit(
+        lambda t, lab, s: tracker_step(
+            t, lab, s, jnp.asarray([10.0, 0.0]), wide, occ, F, Q, agent_id=0, n_agents=1, cfg=cfg
+        )
+    )
+    table, lab = empty_table(cfg.max_tracks, cfg.window), jnp.int32(0)
+    hid_label, hid_trace, hidden = [], [], []
+    for k in range(100):
+        x = -5.0 + 1.5 * 0.2 * k
+        under = 0.0 <= x <= 20.0
+        hidden.append(under)
+        table, lab, _ = step(table, lab, _scan([[x, 3.0]] + ([] if under else [[x, 0.0]])))
+        conf = np.asarray(table.status) == CONFIRMED
+        d = np.linalg.norm(np.asarray(table.mean)[:, :2] - np.asarray([x, 0.0]), axis=1)
+        i = int(np.argmin(np.where(conf, d, np.inf)))
+        ok = conf[i] and d[i] < 3.0
+        cov = np.asarray(table.cov)
+        hid_label.append(int(np.asarray(table.label)[i]) if ok else -1)
+        hid_trace.append(float(cov[i, 0, 0] + cov[i, 1, 1]) if ok else np.nan)
+    return hid_label, hid_trace, hidden, table
+
+
+@pytest.mark.jitted
+def test_hidden_track_coasts_beside_a_neighbour_and_is_reacquired_with_its_label():
+    cfg = TrackerConfig(max_tracks=6, max_meas=4)
+    labels, traces, hidden, table = _parallel_walkers(cfg)
+    first = hidden.index(True)
+    last = len(hidden) - 1 - hidden[::-1].index(True)
+    assert labels[first - 1] >= 0
+    # held under the strip (coasting: the trace grows past coast_trace) and after it, same label
+    assert all(lab == labels[first - 1] for lab in labels[first - 1 :])
+    assert max(traces[first : last + 1]) > cfg.coast_trace
+    assert traces[-1] < 2.0
+    assert int(np.sum(np.asarray(table.status) == CONFIRMED)) == 2  # no duplicate, none lost
+    # plain JPDA pulls the hidden track onto the neighbour's measurements: it is lost
+    plain, _, _, _ = _parallel_walkers(
+        TrackerConfig(max_tracks=6, max_meas=4, priority_gating=False)
+    )
+    assert plain[-1] != labels[first - 1]
+
+
+def test_priority_gating_keeps_coasting_tracks_off_claimed_measurements():
+    from jaxmtt.tracks.tracker import priority_gating
+
+    gated = jnp.asarray([[True, True, False], [True, False, True], [False, False, True]])
+    coasting = jnp.asarray([False, True, True])
+    got = np.asarray(priority_gating(gated, coasting))
+    # measurement 0 is claimed by the confident track 0: coasting track 1 loses it; measurement 2
+    # is gated only by coasting tracks: both keep it
+    want = np.array([[True, True, False], [False, False, True], [False, False, True]])
+    np.testing.assert_array_equal(got, want)
+
+
+def test_expected_in_view_widens_by_sigma():
+    from jaxmtt.tracks.tracker import expected_in_view
+
+    pos = jnp.asarray([[8.0, 0.0], [8.0, 0.0], [0.0, 0.0]])
+    cov = jnp.stack([jnp.eye(4) * 1.0, jnp.eye(4) * 9.0, jnp.eye(4) * 400.0])
+    got = np.asarray(expected_in_view(jnp.zeros(2), pos, cov, jnp.float32(20.0), 1.0))
+    # 8 + 1 <= 10, 8 + 3 > 10, 0 + 20 > 10
+    np.testing.assert_array_equal(got, [True, False, False])
+    plain = np.asarray(expected_in_view(jnp.zeros(2), pos, cov, jnp.float32(20.0), 0.0))
+    np.testing.assert_array_equal(plain, [True, True, True])

@@ -2,7 +2,10 @@
 
 Per policy: trials; mean fleet OSPA over all epochs and over the hand-off window t = 15..35 s,
 each with the 95% confidence half-width across trials (each trial's mean over the epochs is one
-sample, so the interval is over independent trials); compute time per trial and per epoch; and
+sample, so the interval is over independent trials); "all held", the fraction of the epochs
+after t = 20 s in which every existing target is within 10 m of some agent's confirmed track
+(:mod:`jaxmtt.metrics.held`), with its interval over trials; compute time per trial and per
+epoch; and
 the planning time per decision, estimated as the policy's time per epoch minus the base policy's
 (the base policy does the same sensing, tracking and consensus without planning). Then the total
 wall time, the machine and the JAX devices.
@@ -17,18 +20,57 @@ from typing import Any
 
 import numpy as np
 
-from jaxmtt.experiments.results import Results, load_results, read_timings
+from jaxmtt.experiments.results import Results, load_results, read_npz, read_timings
 from jaxmtt.experiments.stats import mean_ci95
 from jaxmtt.experiments.storage import write_bytes
+from jaxmtt.metrics.held import HELD_RADIUS, all_held
+from jaxmtt.types import CONFIRMED
 
 #: The paper's hand-off window (s), where greedy is said to degrade.
 HANDOFF_WINDOW = (15.0, 35.0)
+#: "All held" is the fraction of the epochs ending after this time (s).
+HELD_AFTER = 20.0
+
+_HELD_ARRAYS = ("truth_pos", "truth_exists", "tracks_mean", "tracks_status")
+
+
+def held_fractions(results: Results, policy: str, after: float = HELD_AFTER) -> np.ndarray:
+    """Per trial, the fraction of the epochs ending after ``after`` s in which all targets are held.
+
+    Held = within :data:`jaxmtt.metrics.held.HELD_RADIUS` of some agent's confirmed track at the
+    end of the epoch. NaN for every trial when no epoch ends after ``after``.
+    """
+    sc = results.scenario
+    steps, epochs = sc.sim.steps_per_epoch, sc.sim.epochs
+    late = sc.sim.period * (np.arange(epochs) + 1) > after + 1e-9
+    out = []
+    for k in results.trial_ids(policy):
+        if not late.any():
+            out.append(math.nan)
+            continue
+        a = read_npz(results.trial_path(policy, k), _HELD_ARRAYS)
+        ends = steps * (np.arange(epochs) + 1)
+        held = all_held(
+            a["tracks_mean"][..., :2],
+            a["tracks_status"] == CONFIRMED,
+            a["truth_pos"][ends],
+            a["truth_exists"][ends],
+            radius=HELD_RADIUS,
+        )
+        out.append(float(np.mean(np.asarray(held)[late])))
+    return np.asarray(out)
 
 
 def _fmt_ci(mean: float, half: float) -> str:
     if math.isnan(mean):
         return "n/a"
     return f"{mean:.2f}" if math.isnan(half) else f"{mean:.2f} ± {half:.2f}"
+
+
+def _fmt_pct(mean: float, half: float) -> str:
+    if math.isnan(mean):
+        return "n/a"
+    return f"{100 * mean:.0f} %" if math.isnan(half) else f"{100 * mean:.0f} ± {100 * half:.0f} %"
 
 
 def window_mask(scenario, window: tuple[float, float]) -> np.ndarray:
@@ -52,6 +94,7 @@ def policy_rows(results: Results, window: tuple[float, float] = HANDOFF_WINDOW) 
             win_m, win_h = mean_ci95(ospa[:, in_win].mean(axis=1))
         else:
             win_m, win_h = math.nan, math.nan
+        held_m, held_h = mean_ci95(held_fractions(results, p))
         tri = timings.get(p, {}).get("trial_s", {})
         secs = [tri[k] for k in ids if k in tri]
         trial_s = float(np.mean(secs)) if secs else math.nan
@@ -63,6 +106,8 @@ def policy_rows(results: Results, window: tuple[float, float] = HANDOFF_WINDOW) 
                 "ospa_all_ci95": float(all_h),
                 "ospa_window": float(win_m),
                 "ospa_window_ci95": float(win_h),
+                "all_held": float(held_m),
+                "all_held_ci95": float(held_h),
                 "trial_s": trial_s,
                 "epoch_s": trial_s / sc.sim.epochs,
                 "compile_s": timings.get(p, {}).get("compile_s", math.nan),
@@ -111,11 +156,14 @@ def report_markdown(results: Results, window: tuple[float, float] = HANDOFF_WIND
         f"{sc.n_agents} agents, {sc.num_targets} targets, {sc.sim.epochs} epochs of "
         f"{sc.sim.dt * sc.sim.steps_per_epoch:g} s. Fleet OSPA (c = 40 m, p = 2: the mean over "
         "agents of each agent's OSPA), in metres; ± is the 95% confidence half-width over "
-        "trials (Student t).",
+        f"trials (Student t). All held = the fraction of the epochs after t = {HELD_AFTER:g} s in "
+        f"which every existing target is within {HELD_RADIUS:g} m of some agent's confirmed "
+        "track.",
         "",
         f"| policy | trials | mean OSPA, all epochs | mean OSPA, t = {lo:g}–{hi:g} s | "
-        "time per trial | time per epoch | planning per decision | compile |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        f"all held, t > {HELD_AFTER:g} s | time per trial | time per epoch | "
+        "planning per decision | compile |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         dec = "n/a" if math.isnan(r["decision_s"]) else f"{r['decision_s'] * 1e3:.0f} ms"
@@ -126,7 +174,8 @@ def report_markdown(results: Results, window: tuple[float, float] = HANDOFF_WIND
         epoch = "n/a" if math.isnan(r["epoch_s"]) else f"{r['epoch_s'] * 1e3:.0f} ms"
         lines.append(
             f"| {r['policy']} | {r['trials']} | {_fmt_ci(r['ospa_all'], r['ospa_all_ci95'])} | "
-            f"{_fmt_ci(r['ospa_window'], r['ospa_window_ci95'])} | {trial} | {epoch} | {dec} | "
+            f"{_fmt_ci(r['ospa_window'], r['ospa_window_ci95'])} | "
+            f"{_fmt_pct(r['all_held'], r['all_held_ci95'])} | {trial} | {epoch} | {dec} | "
             f"{comp} |"
         )
     ref = next((p for p in ("greedy", "base") if p in results.policies), None)

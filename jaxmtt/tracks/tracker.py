@@ -41,6 +41,32 @@ class ScanDiagnostics(NamedTuple):
     unclaimed: Bool[Array, " M"]
 
 
+def coasting_mask(table: TrackTable, cfg: TrackerConfig) -> Bool[Array, " T"]:
+    """Which tracks are *coasting*: occupied, with position-covariance trace above ``coast_trace``.
+
+    A coasting track is one that no measurement has updated for a while (its target is hidden,
+    out of view, or lost): the prediction alone has let its uncertainty grow.
+    """
+    pos_trace = table.cov[:, 0, 0] + table.cov[:, 1, 1]
+    return (table.status != EMPTY) & (pos_trace > cfg.coast_trace)
+
+
+def priority_gating(gated: Bool[Array, "T M"], yielding: Bool[Array, " T"]) -> Bool[Array, "T M"]:
+    """Yielding tracks may only take measurements that no other (non-yielding) track gates.
+
+    The tracker makes a track *yield* when the camera is not expected to see its target (its
+    predicted position is hidden or outside the view, :func:`expected_in_view`) or when it is
+    coasting (:func:`coasting_mask`). Without the rule JPDA gives such a track a share of the
+    measurements of a nearby, well-tracked target whenever they fall in its gate (wide, as its
+    covariance is large), and within a few scans it is pulled onto that target (track
+    coalescence): the hidden target is then lost for good and the table holds a duplicate. With
+    the rule a yielding track is re-acquired by a measurement that falls in its gate and in no
+    other track's gate (its target reappearing), and it keeps its label.
+    """
+    claimed = jnp.any(gated & ~yielding[:, None], axis=0)
+    return gated & ~(yielding[:, None] & claimed[None, :])
+
+
 def expected_in_view(
     sensor_pos: Float[Array, "2"],
     pred_pos: Float[Array, "T 2"],
@@ -109,13 +135,18 @@ def tracker_step(
     mean, cov = jax.vmap(predict, in_axes=(0, 0, None, None))(table.mean, table.cov, F, Q)
     mean = jnp.where(occupied[:, None], mean, table.mean)
     cov = jnp.where(occupied[:, None, None], cov, table.cov)
-    pred_cov = cov
 
     pred_pos = mean[:, :2]
     R = noise_cov_batch(sensor_pos, pred_pos, cam)
     z_pred, S = jax.vmap(innovation, in_axes=(0, 0, None, 0))(mean, cov, H, R)
+    observable = expected_in_view(sensor_pos, pred_pos, cov, cam.fov, cfg.count_sigma) & ~(
+        occluded_batch(occ, pred_pos)
+    )
     threshold = jpda.gate_threshold(cfg.p_g)
     gated, log_lik = jpda.gate(z_pred, S, scan.z, occupied, scan.valid, threshold)
+    if cfg.priority_gating:
+        yielding = (coasting_mask(table._replace(cov=cov), cfg) | ~observable) & occupied
+        gated = priority_gating(gated, yielding)
     beta = jpda.association_probabilities(
         log_lik,
         gated,
@@ -133,9 +164,6 @@ def tracker_step(
     cov = jnp.where(occupied[:, None, None], upd_cov, cov)
     table = table._replace(mean=mean, cov=cov)
 
-    observable = expected_in_view(sensor_pos, pred_pos, pred_cov, cam.fov, cfg.count_sigma) & ~(
-        occluded_batch(occ, pred_pos)
-    )
     detected = occupied & (1.0 - beta[:, 0] >= cfg.hit_threshold)
     counted = occupied & (observable | detected)
     table = record_scan(table, counted, detected)

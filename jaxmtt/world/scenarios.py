@@ -41,12 +41,73 @@ PARKING_STARTS = ((25.0, 10.0), (20.0, 31.0), (10.0, 50.0))
 PARKING_FOVS = (20.0, 25.0, 22.0)
 PARKING_ALPHAS = (0.1, 0.15, 0.12)
 
-#: Target routes ``(start, end)`` of the parking lot (m).
+#: Target routes of the parking lot (m): start, waypoints, end. The points are those of the
+#: trajectories the authors' simulator walks (``data/env/ParkingTraj2.json`` of
+#: TianqiLi7398/SMA_NBO, loaded by ``utils/simulator.py``, ``map_traj_doc``, for the default
+#: trajectory type), read every 4 s (20 samples) and rounded to 0.1 m. Only target 1 crosses the
+#: vegetation (the bottom strip near t = 9-12 s, the top strip near t = 21-24 s): the paper's
+#: hand-offs. Targets 3 and 4 meet in the gap between the vegetation blocks near x = 65-76 m.
 PARKING_ROUTES = (
-    ((27.0, 1.0), (51.0, 66.0)),
-    ((42.0, 7.0), (-24.0, -11.0)),
-    ((23.0, 32.0), (91.0, 51.0)),
-    ((10.0, 56.0), (76.0, 35.0)),
+    (
+        (27.0, 1.0),
+        (
+            (28.3, 8.5),
+            (29.8, 16.0),
+            (31.4, 22.8),
+            (32.9, 28.1),
+            (34.9, 35.0),
+            (37.2, 41.9),
+            (39.9, 48.7),
+            (44.6, 55.6),
+            (48.5, 59.8),
+        ),
+        (50.7, 66.1),
+    ),
+    (
+        (42.0, 7.2),
+        (
+            (34.6, 7.8),
+            (27.8, 8.2),
+            (21.3, 8.3),
+            (14.4, 7.9),
+            (7.8, 6.9),
+            (0.4, 4.8),
+            (-6.8, 1.7),
+            (-12.8, -2.0),
+            (-18.2, -6.1),
+        ),
+        (-23.9, -11.5),
+    ),
+    (
+        (23.0, 32.0),
+        (
+            (30.7, 31.0),
+            (39.1, 29.0),
+            (45.1, 28.2),
+            (52.3, 28.8),
+            (59.4, 31.4),
+            (65.2, 34.9),
+            (70.2, 38.7),
+            (75.9, 43.3),
+            (83.3, 48.6),
+        ),
+        (90.8, 51.0),
+    ),
+    (
+        (10.0, 55.7),
+        (
+            (16.1, 51.9),
+            (22.5, 50.7),
+            (29.5, 51.0),
+            (36.4, 51.7),
+            (44.0, 51.7),
+            (50.9, 50.4),
+            (57.6, 47.7),
+            (64.7, 43.4),
+            (70.9, 39.0),
+        ),
+        (76.0, 35.4),
+    ),
 )
 
 
@@ -61,7 +122,7 @@ def _parking() -> Scenario:
         agents=agents,
         truth=TruthConfig(
             kind="route",
-            routes=tuple(RouteConfig(start=a, end=b) for a, b in PARKING_ROUTES),
+            routes=tuple(RouteConfig(start=a, waypoints=w, end=b) for a, w, b in PARKING_ROUTES),
             speed_range=(1.0, 3.0),
         ),
         sim=SimConfig(dt=0.2, steps_per_epoch=5, epochs=40, p_d=0.9, noise_scale=1.0),
