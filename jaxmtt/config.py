@@ -952,8 +952,9 @@ class PlannerConfig:
     Attributes:
         horizon: Rollout horizon N (epochs), in [1, 100].
         samples: Monte Carlo belief samples per Q-value, in [1, 100000].
-        reward: ``"info_trace"`` (trace of the information matrices) or ``"pos_cov_trace"``
-            (minus the trace of the position covariances).
+        reward: ``"pos_cov_trace"`` (minus the trace of the position covariances: the authors'
+            code, default) or ``"info_trace"`` (the trace of the information matrices: the
+            paper's eq. 6); see ``docs/planning.md``, "Which reward".
         fidelity: ``"information"`` (information-filter imagination) or ``"tracker"`` (the full
             tracker step inside the rollout).
         population: Differential Evolution population per agent, >= 4.
@@ -987,7 +988,7 @@ class PlannerConfig:
 
     horizon: int = 5
     samples: int = 50
-    reward: str = "info_trace"
+    reward: str = "pos_cov_trace"
     fidelity: str = "information"
     population: int = 16
     generations: int = 10

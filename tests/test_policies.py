@@ -100,3 +100,63 @@ def test_forty_epoch_trial_compiles_once():
     assert fn._cache_size() == 1
     assert outs[0].ospa_fleet.shape == (sc.sim.epochs,) == (40,)
     assert np.all(np.isfinite(np.asarray(outs[1].ospa_fleet)))
+
+
+def _lone_track_state(sc, track_xy, n_tracks=1):
+    """Agents at their starts; every agent holds the same confirmed track(s) at ``track_xy``."""
+    from jaxmtt.fleet import initial_state
+
+    st = initial_state(sc)
+    T = st.tables.status.shape[1]
+    mean = np.zeros((T, 4), np.float32)
+    mean[:n_tracks, :2] = track_xy
+    status = np.zeros(T, np.int32)
+    status[:n_tracks] = CONFIRMED
+    cov = np.broadcast_to(np.eye(4, dtype=np.float32) * 50.0, (T, 4, 4))
+    n = len(sc.agents)
+    tables = st.tables._replace(
+        mean=jnp.broadcast_to(jnp.asarray(mean), (n, T, 4)),
+        cov=jnp.broadcast_to(jnp.asarray(cov), (n, T, 4, 4)),
+        status=jnp.broadcast_to(jnp.asarray(status), (n, T)),
+    )
+    return st._replace(tables=tables)
+
+
+@pytest.mark.parametrize("search", ["uncertain", "none"])
+def test_base_policy_moves_whenever_a_track_exists_that_nobody_sees(search):
+    sc = load_scenario("parking")
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, search=search))
+    params = fleet_params(sc)
+    # a coasting track in the far corner, beyond every agent's d0 (about 28-35 m)
+    st = _lone_track_state(sc, (95.0, 75.0))
+    u = np.asarray(base_policy_decide(sc)(None, st, params))
+    speeds = np.linalg.norm(u, axis=1)
+    if search == "uncertain":
+        assert np.all(speeds > 4.9)  # every agent flies (at v0) toward it
+        to_track = np.array([95.0, 75.0]) - np.asarray(st.agents.pos)
+        cos = np.sum(u * to_track, axis=1) / (speeds * np.linalg.norm(to_track, axis=1))
+        np.testing.assert_allclose(cos, 1.0, atol=1e-5)
+    else:
+        np.testing.assert_array_equal(speeds, 0.0)  # the paper's rule alone: hover
+
+
+def test_coverage_bounce_flies_and_reflects_at_the_border():
+    sc = load_scenario("parking")
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, coverage="bounce"))
+    params = fleet_params(sc)
+    st = _lone_track_state(sc, (0.0, 0.0), n_tracks=0)  # no track at all
+    decide = base_policy_decide(sc)
+    u = np.asarray(decide(None, st, params))
+    np.testing.assert_allclose(np.linalg.norm(u, axis=1), 5.0, rtol=1e-5)
+    assert len({tuple(np.round(v, 3)) for v in u}) == 3  # a different heading per agent
+    # flying east next to the east border (x_max 100, half FoV 10): the x component reverses
+    agents = st.agents._replace(
+        pos=jnp.asarray([[88.0, 30.0], [50.0, 30.0], [50.0, 30.0]]),
+        vel=jnp.asarray([[4.0, 3.0], [4.0, 3.0], [0.0, 0.0]]),
+    )
+    u2 = np.asarray(decide(None, st._replace(agents=agents), params))
+    np.testing.assert_allclose(u2[0], [-4.0, 3.0], atol=1e-5)
+    np.testing.assert_allclose(u2[1], [4.0, 3.0], atol=1e-5)  # far from the border: straight on
+    # with a track the base policy is the paper's again (hover on top of it here)
+    with_track = _lone_track_state(sc, (25.0, 10.0))
+    np.testing.assert_allclose(np.asarray(decide(None, with_track, params))[0], 0.0, atol=1e-6)

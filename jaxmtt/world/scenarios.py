@@ -4,7 +4,9 @@
   140 x 100 m, four vegetation blocks, three heterogeneous UAVs, four walking targets.
 * ``parking-authors``: the same lot with the values of the authors' published code: coarser
   cameras (alpha 0.3, 0.3, 0.24), measurement noise drawn from ``0.5 R`` while the filters
-  assume ``R``, perfect simulated detection and a 40 m base-policy radius.
+  assume ``R``, perfect simulated detection, a 40 m base-policy radius, confirmed tracks never
+  deleted, plain JPDA, and their planner: minimise the summed position-covariance trace plus
+  the MWTP terminal penalty, central fusion in the rollout, alpha cancelled there.
 
 Plain Python (no JAX): these are :class:`jaxmtt.config.Scenario` objects.
 """
@@ -134,6 +136,8 @@ def _parking() -> Scenario:
 
 
 def _parking_authors() -> Scenario:
+    """``parking`` with the values of the authors' published code (``docs/scenario.md`` cites
+    each one by file and function of TianqiLi7398/SMA_NBO)."""
     base = _parking()
     agents = tuple(
         dataclasses.replace(a, sensor=dataclasses.replace(a.sensor, alpha=alpha), d0=40.0)
@@ -144,6 +148,21 @@ def _parking_authors() -> Scenario:
         name="parking-authors",
         agents=agents,
         sim=dataclasses.replace(base.sim, noise_scale=0.5, p_d=1.0),
+        tracker=dataclasses.replace(
+            base.tracker,
+            confirmed_deletion="never",
+            max_pos_cov_trace=1e9,
+            priority_gating=False,
+        ),
+        planner=dataclasses.replace(
+            base.planner,
+            reward="pos_cov_trace",
+            terminal="mwtp",
+            mwtp_gamma=0.5,
+            rollout_alpha="cancel",
+            rollout_fusion="central",
+            search="none",
+        ),
     )
 
 
@@ -154,7 +173,7 @@ _BUILTINS: dict[str, tuple[str, Callable[[], Scenario]]] = {
     ),
     "parking-authors": (
         "parking with the authors' code values: alpha 0.3/0.3/0.24, sim noise 0.5 R, "
-        "sim p_d 1, d0 40 m",
+        "sim p_d 1, d0 40 m, no deletion of confirmed tracks, covariance-trace reward + MWTP",
         _parking_authors,
     ),
 }
