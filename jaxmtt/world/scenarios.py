@@ -137,7 +137,8 @@ def _parking() -> Scenario:
 
 def _parking_authors() -> Scenario:
     """``parking`` with the values of the authors' published code (``docs/scenario.md`` cites
-    each one by file and function of TianqiLi7398/SMA_NBO)."""
+    each one by file and function of TianqiLi7398/SMA_NBO).
+    """
     base = _parking()
     agents = tuple(
         dataclasses.replace(a, sensor=dataclasses.replace(a.sensor, alpha=alpha), d0=40.0)
