@@ -136,8 +136,9 @@ def _parking() -> Scenario:
 
 
 def _parking_authors() -> Scenario:
-    """``parking`` with the values of the authors' published code (``docs/scenario.md`` cites
-    each one by file and function of TianqiLi7398/SMA_NBO).
+    """``parking`` with the values of the authors' published code.
+
+    ``docs/scenario.md`` cites each value by file and function of TianqiLi7398/SMA_NBO.
     """
     base = _parking()
     agents = tuple(
