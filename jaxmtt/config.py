@@ -981,6 +981,10 @@ class PlannerConfig:
             (the paper's ``R = alpha R_0``, so ``R^-1 = R_0^-1 / alpha``) or ``"cancel"`` (the
             authors' rollout multiplies ``R^-1`` by ``alpha``, which cancels it: every imagined
             camera has ``alpha = 1``).
+        reward_every: How often the imagined rollout steps, observes and collects the reward:
+            ``"epoch"`` (once per control period: the authors' code, whose sample step is
+            ``dt * factor = 1 s``) or ``"sensing_step"`` (at the sensing rate, as the closed
+            loop senses; ``steps_per_epoch`` times the work).
         rollout_fusion: How the imagined sightings are fused: ``"consensus"`` (the closed
             loop's consensus, ``W^L`` on the imagined proximity graph) or ``"central"`` (the
             authors' rollout: every sighting adds its full information to one shared belief).
@@ -1004,6 +1008,7 @@ class PlannerConfig:
     mwtp_gamma: float = 0.5
     rollout_alpha: str = "divide"
     rollout_fusion: str = "consensus"
+    reward_every: str = "epoch"
 
     def __post_init__(self) -> None:
         o = "planner"
@@ -1032,6 +1037,7 @@ class PlannerConfig:
         _set(self, "mwtp_gamma", _float(o, "mwtp_gamma", self.mwtp_gamma, lo=0.0, hi=1e6))
         check_choice(o, "rollout_alpha", self.rollout_alpha, ("divide", "cancel"))
         check_choice(o, "rollout_fusion", self.rollout_fusion, ("consensus", "central"))
+        check_choice(o, "reward_every", self.reward_every, ("epoch", "sensing_step"))
         if self.rollout_fusion == "central" and self.fidelity == "tracker":
             raise ConfigError(
                 o,

@@ -171,8 +171,11 @@ def mwtp(y_end, visible, pos_trace, agent_pos, fov, gamma: float) -> float:
 def world_from_scenario(scenario) -> dict:
     """Plain numbers of a scenario (read directly from the config, not from ``fleet_params``)."""
     sim, pl, cs = scenario.sim, scenario.planner, scenario.consensus
+    m = sim.steps_per_epoch if pl.reward_every == "sensing_step" else 1
     return dict(
         tau=sim.dt * sim.steps_per_epoch,
+        m=m,
+        h=sim.dt * sim.steps_per_epoch / m,
         sigma_a=scenario.target_sigma_a,
         horizon=pl.horizon,
         reward=pl.reward,
@@ -198,26 +201,29 @@ def world_from_scenario(scenario) -> dict:
 def rollout(u, traj, mean, cov, valid, agent_pos, w: dict) -> float:
     """Sum of the horizon's rewards of one candidate ``u [n, 2]`` and one sample ``traj``."""
     n, T = len(agent_pos), len(mean)
-    tau = w["tau"]
-    F, Q = ncv(tau, w["sigma_a"])
+    tau, m, h = w["tau"], w["m"], w["h"]
+    F, Q = ncv(h, w["sigma_a"])
     pos = [np.asarray(p, float) for p in agent_pos]
     Om = [[np.linalg.inv(cov[t]) for t in range(T)] for _ in range(n)]
     q = [[np.linalg.inv(cov[t]) @ mean[t] for t in range(T)] for _ in range(n)]
     total = 0.0
-    for k in range(w["horizon"]):
-        # 1-2. act and move (every agent decides on the positions before the move)
-        acts = []
-        for i in range(n):
-            if k == 0:
-                a = np.asarray(u[i], float)
-            else:
-                tp = [(np.linalg.inv(Om[i][t]) @ q[i][t])[:2] for t in range(T)]
-                tr = [np.trace(Om[i][t]) for t in range(T)]
-                a = base_velocity(
-                    pos[i], tp, tr, valid, w["v0"][i], w["d0"][i], tau, w["sign"], w["search"]
-                )
-            acts.append(clip(a, w["v_max"][i]))
-        pos = [pos[i] + tau * acts[i] for i in range(n)]
+    acts = None
+    for k in range(w["horizon"] * m):
+        # 1-2. act (at the start of each control period; every agent decides on the positions
+        # before the move) and move for one imagined step h
+        if k % m == 0:
+            acts = []
+            for i in range(n):
+                if k == 0:
+                    a = np.asarray(u[i], float)
+                else:
+                    tp = [(np.linalg.inv(Om[i][t]) @ q[i][t])[:2] for t in range(T)]
+                    tr = [np.trace(Om[i][t]) for t in range(T)]
+                    a = base_velocity(
+                        pos[i], tp, tr, valid, w["v0"][i], w["d0"][i], tau, w["sign"], w["search"]
+                    )
+                acts.append(clip(a, w["v_max"][i]))
+        pos = [pos[i] + h * acts[i] for i in range(n)]
         # 3. predict
         for i in range(n):
             for t in range(T):
@@ -270,7 +276,7 @@ def rollout(u, traj, mean, cov, valid, agent_pos, w: dict) -> float:
             per_agent.append(s)
         total += sum(per_agent) / n
     if w["terminal"] == "mwtp":
-        y_end = [np.asarray(traj[w["horizon"]][t][:2], float) for t in range(T)]
+        y_end = [np.asarray(traj[-1][t][:2], float) for t in range(T)]
         vis = [
             bool(valid[t]) and not occluded(w["rects"], w["polygons"], y_end[t]) for t in range(T)
         ]

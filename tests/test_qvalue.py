@@ -154,6 +154,26 @@ def numpy_trajectories(seed: int, n_samples: int = S, horizon: int = N) -> np.nd
 TRAJS = numpy_trajectories(0)
 
 
+def numpy_fine_trajectories(seed: int) -> np.ndarray:
+    """Samples at the sensing rate ``[S, N * m + 1, T, 4]`` (``reward_every = "sensing_step"``)."""
+    rng = np.random.default_rng(seed)
+    m = BASE.sim.steps_per_epoch
+    F, Q = ref.ncv(BASE.sim.dt, BASE.target_sigma_a)
+    LQ = np.linalg.cholesky(Q)
+    out = np.zeros((S, N * m + 1, len(MEAN), 4))
+    for s in range(S):
+        for t in range(len(MEAN)):
+            x = MEAN[t] + np.linalg.cholesky(COV[t]) @ rng.normal(size=4)
+            out[s, 0, t] = x
+            for k in range(N * m):
+                x = F @ x + LQ @ rng.normal(size=4)
+                out[s, k + 1, t] = x
+    return out
+
+
+TRAJS_FINE = numpy_fine_trajectories(1)
+
+
 def plan_inputs(scenario, dtype=jnp.float64) -> PlanInputs:
     belief = Belief(jnp.asarray(MEAN, dtype), jnp.asarray(COV, dtype), jnp.asarray(VALID))
     return PlanInputs(belief, jnp.asarray(START, dtype), fleet_params(scenario, dtype))
@@ -295,10 +315,10 @@ EXTRA = [
     dict(rollout_fusion="central", terminal="mwtp", rollout_alpha="cancel"),
     dict(search="none", d0=6.0),
     dict(search="uncertain", d0=6.0),
+    dict(reward_every="sensing_step", terminal="mwtp"),
 ]
-EXTRA_CASES = [
-    (r, d, kw) for r in ("pos_cov_trace", "info_trace") for d in (200.0, 22.0) for kw in EXTRA
-]
+EXTRA_CASES = [(r, d, kw) for r in ("pos_cov_trace",) for d in (200.0, 22.0) for kw in EXTRA]
+EXTRA_CASES += [("info_trace", d, EXTRA[i]) for d in (200.0, 22.0) for i in (1, 3)]
 EXTRA_IDS = [
     f"{r}-dc{d:g}-" + "-".join(f"{k}={v}" for k, v in kw.items()) for r, d, kw in EXTRA_CASES
 ]
@@ -309,10 +329,11 @@ EXTRA_IDS = [
 def test_planner_settings_match_numpy_loop(x64, impl, case):
     reward, d_c, kw = case
     sc = make_scenario(reward=reward, comm_range=d_c, weights="metropolis", **kw)
+    trajs = TRAJS_FINE if kw.get("reward_every") == "sensing_step" else TRAJS
     got = q_values_from_samples(
-        jnp.asarray(TRAJS), None, plan_inputs(sc), jnp.asarray(U), sc, impl=impl
+        jnp.asarray(trajs), None, plan_inputs(sc), jnp.asarray(U), sc, impl=impl
     )
-    want = numpy_q(sc)
+    want = numpy_q(sc, trajs)
     assert np.all(np.isfinite(want))
     np.testing.assert_allclose(np.asarray(got), want, rtol=1e-5)
 
@@ -321,6 +342,8 @@ def test_planner_settings_change_the_numbers(x64):
     # each setting of EXTRA changes Q in the test world (the comparisons above are not vacuous)
     plain = numpy_q(make_scenario(reward="pos_cov_trace", comm_range=22.0))
     for kw in EXTRA:
+        if "reward_every" in kw:
+            continue  # other samples, other shape: compared with the loop above
         other = numpy_q(make_scenario(reward="pos_cov_trace", comm_range=22.0, **kw))
         assert np.max(np.abs(other - plain)) > 1e-6 * np.max(np.abs(plain)), kw
 

@@ -42,6 +42,23 @@ def period_model(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     return ncv_matrices(scenario.sim.dt * scenario.sim.steps_per_epoch, scenario.target_sigma_a)
 
 
+def rollout_steps(scenario: Scenario) -> tuple[int, float]:
+    """``(m, h)``: imagined steps per control period and their length (s).
+
+    ``planner.reward_every = "epoch"``: one step per control period (``m = 1``, ``h = tau``);
+    ``"sensing_step"``: the sensing rate (``m = steps_per_epoch``, ``h = dt``).
+    """
+    sim = scenario.sim
+    if scenario.planner.reward_every == "sensing_step":
+        return sim.steps_per_epoch, sim.dt
+    return 1, sim.period
+
+
+def step_model(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, Q)`` of the target model over one imagined step (:func:`rollout_steps`)."""
+    return ncv_matrices(rollout_steps(scenario)[1], scenario.target_sigma_a)
+
+
 def sample_trajectories(
     key: Array,
     belief: Belief,

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxmtt.planning.belief import period_model
+from jaxmtt.planning.belief import rollout_steps, step_model
 from jaxmtt.planning.rollout_model import mwtp_penalty, rollout_params
 
 if TYPE_CHECKING:
@@ -286,36 +286,33 @@ def _q_shared(trajs, inputs, first_actions, scenario, *, weight: float):
     P = first_actions.shape[0]
     S = trajs.shape[0]
     tau = scenario.sim.period
-    _, Qn = period_model(scenario)
+    m, h = rollout_steps(scenario)
+    _, Qn = step_model(scenario)
     qa, qb, qc = float(Qn[0, 0]), float(Qn[0, 2]), float(Qn[2, 2])
     valid = belief.valid[None, :, None]
     # the initial belief does not depend on the batch: [T, 1] until the first observation
     cov = _map(lambda a: a[:, None], _sym4_from_dense(belief.cov))
     mean = tuple(belief.mean[:, k, None] for k in range(4))
     px, py, ux, uy, ys = _setup(trajs, inputs, first_actions, scenario)
-    vis = _visible_samples(trajs, params.occ, P) & valid[0][None]  # [N1, T, B]
+    vis = _visible_samples(trajs, params.occ, P) & valid[0][None]  # [K1, T, B]
     v_max = params.v_max[:, None]
     cams = params.cams
 
-    def step(carry, xs):
+    def prepare(carry):
+        return None
+
+    def base_of(carry, aux):
+        px, py, _, mean, tr_om, _ = carry
+        return _base_action(
+            mean[0][None], mean[1][None], tr_om[None], px, py, valid, params, tau, pl, dtype
+        )
+
+    def advance(carry, aux, yx, yy, vk, ax, ay):
+        """Move, predict, observe and collect the reward of one imagined step."""
         px, py, cov, mean, tr_om, total = carry
-        yx, yy, vk, ax, ay = xs
-        if ax is None:
-            ax, ay = _base_action(
-                mean[0][None],
-                mean[1][None],
-                tr_om[None],
-                px,
-                py,
-                valid,
-                params,
-                tau,
-                pl,
-                dtype,
-            )
-        px, py = _move(px, py, ax, ay, v_max, tau)
-        mean = (mean[0] + tau * mean[2], mean[1] + tau * mean[3], mean[2], mean[3])
-        cov = _predict_cov(cov, tau, qa, qb, qc)
+        px, py = _move(px, py, ax, ay, v_max, h)
+        mean = (mean[0] + h * mean[2], mean[1] + h * mean[3], mean[2], mean[3])
+        cov = _predict_cov(cov, h, qa, qb, qc)
         J = _weighted_obs_info(yx, yy, px, py, vk, cams, weight)
         tr_om = _trace_inv_sym4(cov) + J.a + J.d
         cov, mean = _woodbury_update(cov, mean, J, yx, yy)
@@ -324,17 +321,52 @@ def _q_shared(trajs, inputs, first_actions, scenario, *, weight: float):
         else:
             per = -(cov.pp.a + cov.pp.d)
         total = total + jnp.sum(jnp.where(valid[0], per, 0.0), axis=0)
-        return (px, py, cov, mean, tr_om, total), None
+        return (px, py, cov, mean, tr_om, total)
 
     carry = (px, py, cov, mean, None, jnp.zeros((P * S,), dtype))
-    carry, _ = step(carry, (ys[1, :, 0], ys[1, :, 1], vis[1], ux, uy))
+    carry = advance(carry, None, ys[1, :, 0], ys[1, :, 1], vis[1], ux, uy)
     carry = _map(lambda a: jnp.broadcast_to(a, (*a.shape[:-1], P * S)), carry)
-    if pl.horizon > 1:
-        xs = (ys[2:, :, 0], ys[2:, :, 1], vis[2:], None, None)
-        carry, _ = jax.lax.scan(step, carry, xs, unroll=_UNROLL)
+    carry = _rest_of_horizon(carry, ys, vis, ux, uy, m, (prepare, base_of, advance))
     px, py, cov, _, _, total = carry
     total = total - _terminal(ys[-1], vis[-1], cov.pp.a + cov.pp.d, px, py, params, pl)
     return jnp.mean(total.reshape(P, S), axis=1)
+
+
+def _rest_of_horizon(carry, ys, vis, ux, uy, m: int, fns):
+    """The imagined steps after the first: ``advance`` with the base policy's action.
+
+    ``fns = (prepare, base_of, advance)``: ``aux = prepare(carry)`` (what a step needs first, e.g.
+    the consensus of the previous step), ``base_of(carry, aux)`` the base action, and
+    ``advance(carry, aux, yx, yy, vk, ax, ay)`` one step. ``m = 1``: one step per control period,
+    the base action recomputed at every step. ``m > 1``: the action is held for the ``m`` steps
+    of a period (the candidate's in the first period) and recomputed at the start of each later
+    one. A rolled ``lax.scan`` either way (``_UNROLL``).
+    """
+    prepare, base_of, advance = fns
+    K = ys.shape[0] - 1
+    if K == 1:
+        return carry
+    xs = (ys[2:, :, 0], ys[2:, :, 1], vis[2:])
+    if m == 1:
+
+        def step(c, x):
+            aux = prepare(c)
+            return advance(c, aux, *x, *base_of(c, aux)), None
+
+        return jax.lax.scan(step, carry, xs, unroll=_UNROLL)[0]
+    fresh = jnp.arange(1, K) % m == 0  # the step starts a control period
+
+    def held(c, x):
+        state, (hx, hy) = c
+        yx, yy, vk, new = x
+        aux = prepare(state)
+        bx, by = base_of(state, aux)
+        ax, ay = jnp.where(new, bx, hx), jnp.where(new, by, hy)
+        return (advance(state, aux, yx, yy, vk, ax, ay), (ax, ay)), None
+
+    shape = carry[0].shape
+    hold = (jnp.broadcast_to(ux, shape), jnp.broadcast_to(uy, shape))
+    return jax.lax.scan(held, (carry, hold), (*xs, fresh), unroll=_UNROLL)[0][0]
 
 
 def _terminal(y, vis, pos_trace, px, py, params, pl):
@@ -431,7 +463,8 @@ def _q_per_agent(
     P, n = first_actions.shape[0], first_actions.shape[1]
     B = P * S
     tau = scenario.sim.period
-    _, Qn = period_model(scenario)
+    m, h = rollout_steps(scenario)
+    _, Qn = step_model(scenario)
     qa, qb, qc = float(Qn[0, 0]), float(Qn[0, 2]), float(Qn[2, 2])
     valid = belief.valid[None, :, None]  # [1, T, 1]
     # the initial belief does not depend on agent or batch: [1, T, 1] until the first step
@@ -440,21 +473,17 @@ def _q_per_agent(
     omega = inv_sym4(cov)
     q = _matvec4(omega, mean0)
     px, py, ux, uy, ys = _setup(trajs, inputs, first_actions, scenario)
-    vis = _visible_samples(trajs, params.occ, P) & valid[0][None]  # [N1, T, B]
+    vis = _visible_samples(trajs, params.occ, P) & valid[0][None]  # [K1, T, B]
     v_max = params.v_max[:, None]
     eye = jnp.eye(n, dtype=dtype)[:, :, None]
 
-    def observe(px, py, cov, omega, q, xs):
-        """Act, move, predict and observe: the agents' beliefs before consensus."""
-        yx, yy, vk, ax, ay = xs
+    def observe(px, py, cov, omega, q, yx, yy, vk, ax, ay):
+        """Move, predict and observe: the agents' beliefs before consensus."""
         mean = _matvec4(cov, q)
-        if ax is None:
-            tr_om = omega.pp.a + omega.pp.d + omega.vv.a + omega.vv.d
-            ax, ay = _base_action(mean[0], mean[1], tr_om, px, py, valid, params, tau, pl, dtype)
-        px, py = _move(px, py, ax, ay, v_max, tau)
+        px, py = _move(px, py, ax, ay, v_max, h)
         # predict (covariance form) and back to information form
-        mean = (mean[0] + tau * mean[2], mean[1] + tau * mean[3], mean[2], mean[3])
-        omega = inv_sym4(_predict_cov(cov, tau, qa, qb, qc))
+        mean = (mean[0] + h * mean[2], mean[1] + h * mean[3], mean[2], mean[3])
+        omega = inv_sym4(_predict_cov(cov, h, qa, qb, qc))
         q = _matvec4(omega, mean)
         # observe the sampled targets
         J = _obs_info(yx, yy, px, py, vk, params.cams)
@@ -485,20 +514,31 @@ def _q_per_agent(
             per = -(cov.pp.a + cov.pp.d)
         return cov, omega, q, jnp.mean(jnp.sum(jnp.where(valid, per, 0.0), axis=1), axis=0)
 
-    def step(carry, xs):
-        # the loop carries the beliefs BEFORE consensus, so that the mixing, which reads every
-        # agent's entries n times, reads materialised arrays (the loop boundary) instead of
-        # recomputing their producers
-        px, py, omega, q, total = carry
-        cov, omega, q, r = mix_reward(px, py, omega, q)
-        return (*observe(px, py, cov, omega, q, xs), total + r), None
+    # the loop carries the beliefs BEFORE consensus, so that the mixing, which reads every
+    # agent's entries n times, reads materialised arrays (the loop boundary) instead of
+    # recomputing their producers; a step is: mix and reward the previous step, then act,
+    # move, predict and observe
+    def prepare(carry):
+        px, py, omega, q, _ = carry
+        return mix_reward(px, py, omega, q)
 
-    px, py, omega, q = observe(px, py, cov, omega, q, (ys[1, :, 0], ys[1, :, 1], vis[1], ux, uy))
+    def base_of(carry, aux):
+        cov, omega, q, _ = aux
+        mean = _matvec4(cov, q)
+        tr_om = omega.pp.a + omega.pp.d + omega.vv.a + omega.vv.d
+        return _base_action(
+            mean[0], mean[1], tr_om, carry[0], carry[1], valid, params, tau, pl, dtype
+        )
+
+    def advance(carry, aux, yx, yy, vk, ax, ay):
+        px, py, _, _, total = carry
+        cov, omega, q, r = aux
+        return (*observe(px, py, cov, omega, q, yx, yy, vk, ax, ay), total + r)
+
+    px, py, omega, q = observe(px, py, cov, omega, q, ys[1, :, 0], ys[1, :, 1], vis[1], ux, uy)
     carry = (px, py, *_map(lambda a: jnp.broadcast_to(a, (n, T, B)), (omega, q)))
     carry = (*carry, jnp.zeros((B,), dtype))
-    if pl.horizon > 1:
-        xs = (ys[2:, :, 0], ys[2:, :, 1], vis[2:], None, None)
-        carry, _ = jax.lax.scan(step, carry, xs, unroll=_UNROLL)
+    carry = _rest_of_horizon(carry, ys, vis, ux, uy, m, (prepare, base_of, advance))
     px, py, omega, q, total = carry
     cov, _, _, r = mix_reward(px, py, omega, q)
     pos_trace = _lsum(cov.pp.a + cov.pp.d, 0) / n  # fleet mean [T, B]

@@ -28,7 +28,12 @@ from jaxmtt.filters.kalman import predict
 from jaxmtt.fleet import FleetParams, observe_track_fuse
 from jaxmtt.models.motion import H_POS, clip_speed
 from jaxmtt.planning.base_policy import base_policy, base_velocity
-from jaxmtt.planning.belief import Belief, period_model, sample_trajectories
+from jaxmtt.planning.belief import (
+    Belief,
+    rollout_steps,
+    sample_trajectories,
+    step_model,
+)
 from jaxmtt.planning.rollout_model import mwtp_penalty, rollout_params
 from jaxmtt.sensors.camera import in_fov, noise_cov
 from jaxmtt.types import CONFIRMED, TrackTable
@@ -112,17 +117,23 @@ def terminal_cost(
 
 def rollout_reference(
     first_action: Float[Array, "n 2"],
-    traj: Float[Array, "N1 T 4"],
+    traj: Float[Array, "K1 T 4"],
     inputs: PlanInputs,
     scenario: Scenario,
 ) -> Float[Array, ""]:
-    """Sum of rewards of one imagined rollout, ``information`` fidelity (reference maths)."""
+    """Sum of rewards of one imagined rollout, ``information`` fidelity (reference maths).
+
+    ``traj`` holds the sampled targets at the ``K = N m`` imagined steps (:func:`rollout_steps`):
+    every step moves, predicts, observes, fuses and collects a reward; the action changes at the
+    start of every control period (the candidate in the first, the base policy after).
+    """
     belief = inputs.belief
     params = rollout_params(inputs.params, scenario)
     dtype = belief.mean.dtype
     pl, cs = scenario.planner, scenario.consensus
     tau = scenario.sim.period
-    Fn, Qn = period_model(scenario)
+    m, h = rollout_steps(scenario)
+    Fn, Qn = step_model(scenario)
     F, Q = jnp.asarray(Fn, dtype), jnp.asarray(Qn, dtype)
     H = jnp.asarray(H_POS, dtype)
     n = inputs.agent_pos.shape[0]
@@ -133,7 +144,7 @@ def rollout_reference(
     q = jnp.broadcast_to(q0, (n, *q0.shape))
 
     def step(carry, k):
-        pos, omega, q = carry
+        pos, omega, q, act = carry
         cov = jax.vmap(jax.vmap(psd_inv))(omega)
         mean = jnp.einsum("ntij,ntj->nti", cov, q)
         base = jax.vmap(
@@ -147,9 +158,9 @@ def rollout_reference(
             v0=params.v0,
             d0=params.d0,
         )
-        act = jnp.where(k == 0, first_action, base)
-        act = jax.vmap(clip_speed)(act, params.v_max)
-        pos = pos + tau * act
+        new = jnp.where(k == 0, first_action, base)
+        act = jnp.where(k % m == 0, jax.vmap(clip_speed)(new, params.v_max), act)
+        pos = pos + h * act
         mean, cov = jax.vmap(
             jax.vmap(predict, in_axes=(0, 0, None, None)), in_axes=(0, 0, None, None)
         )(mean, cov, F, Q)
@@ -175,17 +186,18 @@ def rollout_reference(
             A = consensus_matrix(pos, cs.comm_range, cs.weights, cs.iterations)
             omega = symmetrize(jnp.einsum("ij,jtab->itab", A, omega))
             q = jnp.einsum("ij,jta->ita", A, q)
-        return (pos, omega, q), _reward(omega, valid[None, :], pl.reward)
+        return (pos, omega, q, act), _reward(omega, valid[None, :], pl.reward)
 
-    (pos, omega, _), rewards = jax.lax.scan(
-        step, (inputs.agent_pos, omega, q), jnp.arange(pl.horizon)
+    act0 = jnp.zeros_like(first_action)
+    (pos, omega, _, _), rewards = jax.lax.scan(
+        step, (inputs.agent_pos, omega, q, act0), jnp.arange(pl.horizon * m)
     )
     total = jnp.sum(rewards)
     if pl.terminal == "none":
         return total
     cov = jax.vmap(jax.vmap(psd_inv))(omega)
     pos_trace = jnp.mean(cov[..., 0, 0] + cov[..., 1, 1], axis=0)  # fleet mean [T]
-    y = traj[pl.horizon, :, :2]
+    y = traj[-1, :, :2]
     vis = valid & ~occluded_batch(params.occ, y)
     return total - terminal_cost(y, vis, pos_trace, pos, params, scenario)
 
@@ -218,7 +230,8 @@ def rollout_tracker(
     dtype = belief.mean.dtype
     pl, tr, sim = scenario.planner, scenario.tracker, scenario.sim
     tau = sim.period
-    Fn, Qn = period_model(scenario)
+    m, h = rollout_steps(scenario)
+    Fn, Qn = step_model(scenario)
     F, Q = jnp.asarray(Fn, dtype), jnp.asarray(Qn, dtype)
     n = inputs.agent_pos.shape[0]
     T = belief.mean.shape[0]
@@ -229,14 +242,14 @@ def rollout_tracker(
     next_label = jnp.full((n,), T, jnp.int32)
 
     def step(carry, xs):
-        pos, tables, next_label = carry
+        pos, tables, next_label, act = carry
         k, kk = xs
         base = jax.vmap(
             partial(base_policy, period=tau, sign=pl.base_policy_sign, search=pl.search)
         )(pos, tables, v0=params.v0, d0=params.d0)
-        act = jnp.where(k == 0, first_action, base)
-        act = jax.vmap(clip_speed)(act, params.v_max)
-        pos = pos + tau * act
+        new = jnp.where(k == 0, first_action, base)
+        act = jnp.where(k % m == 0, jax.vmap(clip_speed)(new, params.v_max), act)
+        pos = pos + h * act
         y = traj[k + 1, :, :2]
         vis = belief.valid & ~occluded_batch(params.occ, y)
         tables, next_label = observe_track_fuse(
@@ -244,12 +257,12 @@ def rollout_tracker(
         )
         omega = jax.vmap(jax.vmap(psd_inv))(tables.cov)
         r = _reward(omega, tables.status == CONFIRMED, pl.reward, cov=tables.cov)
-        return (pos, tables, next_label), r
+        return (pos, tables, next_label, act), r
 
-    keys = jax.random.split(key, pl.horizon)
-    (pos, tables, _), rewards = jax.lax.scan(
-        step, (inputs.agent_pos, tables, next_label), (jnp.arange(pl.horizon), keys)
-    )
+    K = pl.horizon * m
+    keys = jax.random.split(key, K)
+    carry0 = (inputs.agent_pos, tables, next_label, jnp.zeros_like(first_action))
+    (pos, tables, _, _), rewards = jax.lax.scan(step, carry0, (jnp.arange(K), keys))
     total = jnp.sum(rewards)
     if pl.terminal == "none":
         return total
@@ -258,7 +271,7 @@ def rollout_tracker(
     ptr = tables.cov[:, :T, 0, 0] + tables.cov[:, :T, 1, 1]
     count = jnp.sum(held, axis=0)
     pos_trace = jnp.sum(jnp.where(held, ptr, 0.0), axis=0) / jnp.maximum(count, 1)
-    y = traj[pl.horizon, :, :2]
+    y = traj[-1, :, :2]
     vis = belief.valid & (count > 0) & ~occluded_batch(params.occ, y)
     return total - terminal_cost(y, vis, pos_trace, pos, params, scenario)
 
@@ -295,8 +308,9 @@ def draw_samples(key: Array, belief: Belief, scenario: Scenario) -> tuple[Array,
     """The trajectories and scan keys of one decision (shared by all its candidates)."""
     pl = scenario.planner
     k_traj, k_scan = jax.random.split(key)
-    F, Q = period_model(scenario)
-    trajs = sample_trajectories(k_traj, belief, pl.samples, pl.horizon, F, Q)
+    F, Q = step_model(scenario)
+    n_steps = pl.horizon * rollout_steps(scenario)[0]
+    trajs = sample_trajectories(k_traj, belief, pl.samples, n_steps, F, Q)
     return trajs, jax.random.split(k_scan, pl.samples)
 
 
