@@ -98,12 +98,15 @@ def test_parking_has_the_papers_numbers():
         assert a.base_radius == pytest.approx(a.sensor.fov * math.sqrt(2))
     assert s.consensus.comm_range == 200.0 and s.consensus.iterations == 5
     assert s.truth.kind == "route" and s.num_targets == 4
-    assert [(r.start, r.end, r.waypoints) for r in s.truth.routes] == [
-        ((27.0, 1.0), (51.0, 66.0), ()),
-        ((42.0, 7.0), (-24.0, -11.0), ()),
-        ((23.0, 32.0), (91.0, 51.0), ()),
-        ((10.0, 56.0), (76.0, 35.0), ()),
+    # the authors' trajectories (start, end and nine waypoints 4 s apart, docs/scenario.md)
+    assert [(r.start, r.end) for r in s.truth.routes] == [
+        ((27.0, 1.0), (50.7, 66.1)),
+        ((42.0, 7.2), (-23.9, -11.5)),
+        ((23.0, 32.0), (90.8, 51.0)),
+        ((10.0, 55.7), (76.0, 35.4)),
     ]
+    assert [len(r.waypoints) for r in s.truth.routes] == [9, 9, 9, 9]
+    assert s.truth.routes[0].waypoints[2] == (31.4, 22.8)  # target 1 at the bottom vegetation
     assert s.truth.speed_range == (1.0, 3.0)
     assert s.sim.p_d == 0.9 and s.tracker.p_d == 0.9
     assert s.sim.noise_scale == 1.0 and s.sim.clutter_rate == 0.0
@@ -123,6 +126,11 @@ def test_parking_authors_differs_only_where_stated():
     assert [x.base_radius for x in a.agents] == [40.0, 40.0, 40.0]
     assert a.sim.noise_scale == 0.5 and a.sim.p_d == 1.0
     assert a.tracker.p_d == 0.9
+    assert a.tracker.confirmed_deletion == "never" and a.tracker.max_pos_cov_trace == 1e9
+    assert a.tracker.priority_gating is False
+    pa = a.planner
+    assert (pa.reward, pa.terminal, pa.mwtp_gamma) == ("pos_cov_trace", "mwtp", 0.5)
+    assert (pa.rollout_alpha, pa.rollout_fusion, pa.search) == ("cancel", "central", "none")
     for x, y in zip(a.agents, p.agents, strict=True):
         assert (x.start, x.sensor.fov, x.sensor.r0, x.v0, x.v_max) == (
             y.start,
@@ -132,7 +140,12 @@ def test_parking_authors_differs_only_where_stated():
             y.v_max,
         )
     same = dataclasses.replace(
-        a, name="parking", agents=p.agents, sim=dataclasses.replace(a.sim, noise_scale=1.0, p_d=0.9)
+        a,
+        name="parking",
+        agents=p.agents,
+        sim=dataclasses.replace(a.sim, noise_scale=1.0, p_d=0.9),
+        tracker=p.tracker,
+        planner=p.planner,
     )
     assert same == p
 

@@ -23,7 +23,6 @@ import numpy as np
 from jaxmtt.experiments.results import Results, load_results, read_npz, read_timings
 from jaxmtt.experiments.stats import mean_ci95
 from jaxmtt.experiments.storage import write_bytes
-from jaxmtt.metrics.held import HELD_RADIUS, all_held
 from jaxmtt.types import CONFIRMED
 
 #: The paper's hand-off window (s), where greedy is said to degrade.
@@ -37,9 +36,11 @@ _HELD_ARRAYS = ("truth_pos", "truth_exists", "tracks_mean", "tracks_status")
 def held_fractions(results: Results, policy: str, after: float = HELD_AFTER) -> np.ndarray:
     """Per trial, the fraction of the epochs ending after ``after`` s in which all targets are held.
 
-    Held = within :data:`jaxmtt.metrics.held.HELD_RADIUS` of some agent's confirmed track at the
+    Held = within ``jaxmtt.metrics.held.HELD_RADIUS`` of some agent's confirmed track at the
     end of the epoch. NaN for every trial when no epoch ends after ``after``.
     """
+    from jaxmtt.metrics.held import HELD_RADIUS, all_held  # imports JAX: only when reporting
+
     sc = results.scenario
     steps, epochs = sc.sim.steps_per_epoch, sc.sim.epochs
     late = sc.sim.period * (np.arange(epochs) + 1) > after + 1e-9
@@ -157,8 +158,7 @@ def report_markdown(results: Results, window: tuple[float, float] = HANDOFF_WIND
         f"{sc.sim.dt * sc.sim.steps_per_epoch:g} s. Fleet OSPA (c = 40 m, p = 2: the mean over "
         "agents of each agent's OSPA), in metres; ± is the 95% confidence half-width over "
         f"trials (Student t). All held = the fraction of the epochs after t = {HELD_AFTER:g} s in "
-        f"which every existing target is within {HELD_RADIUS:g} m of some agent's confirmed "
-        "track.",
+        "which every existing target is within 10 m of some agent's confirmed track.",
         "",
         f"| policy | trials | mean OSPA, all epochs | mean OSPA, t = {lo:g}–{hi:g} s | "
         f"all held, t > {HELD_AFTER:g} s | time per trial | time per epoch | "
