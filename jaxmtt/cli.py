@@ -7,22 +7,27 @@ parsed ``argparse.Namespace`` and returns the exit status. To add a command (``r
 heavy modules (JAX, matplotlib) inside the handler, never at the top of this module: ``jaxmtt
 scenario ...`` must start fast and does not import JAX.
 
-Exit status: 0 on success, 2 on a usage error or an invalid scenario (the message is printed as
-``error: <message>`` on stderr, without a traceback).
+Exit status: 0 on success; 2 on a usage error, an invalid scenario or results that fail their
+checks (the message is printed as ``error: <message>`` on stderr, without a traceback); 3 when
+``jaxmtt run --max-hours`` stopped a run (finished trials saved); 130 on Ctrl-C or SIGTERM.
+Warnings (e.g. a scenario setting that its ``kind`` ignores, a damaged trial file that ``run``
+recomputes) are printed as ``warning: <message>`` on stderr.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 
-from jaxmtt.config import ScenarioError
+from jaxmtt.config import ScenarioError, ScenarioWarning
 from jaxmtt.experiments.merge import add_merge_parser
 from jaxmtt.experiments.report import add_report_parser
 from jaxmtt.experiments.run import add_run_parser
+from jaxmtt.experiments.storage import dumps_json
+from jaxmtt.experiments.verify import add_verify_parser
 from jaxmtt.plots.cli import add_plot_parser
 
 #: Exit status of a usage error or an invalid scenario.
@@ -57,7 +62,7 @@ def _scenario_check(args: argparse.Namespace) -> int:
         digest = sc.config_hash()
         if args.format == "json":
             doc = {"source": src, "config_hash": digest, "scenario": sc.to_dict(resolved=True)}
-            print(json.dumps(doc, indent=2))
+            print(dumps_json(doc, indent=2))
         else:
             if i:
                 print()
@@ -149,6 +154,7 @@ COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_merge_parser,
     add_report_parser,
     add_plot_parser,
+    add_verify_parser,
 ]
 
 
@@ -180,7 +186,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help, --version or a usage error (argparse printed it)
         return exc.code if isinstance(exc.code, int) else EXIT_INVALID
     try:
-        return int(args.handler(args))
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", ScenarioWarning)
+            warnings.showwarning = _warning_printer(warnings.showwarning)
+            return int(args.handler(args))
     except BrokenPipeError:  # e.g. `jaxmtt scenario show parking | head`: stop quietly
         import os
 
@@ -193,6 +202,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:  # e.g. --out is a file, a directory is not writable
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_INVALID
+
+
+def _warning_printer(fallback: Callable) -> Callable:
+    """A ``warnings.showwarning`` printing a :class:`ScenarioWarning` as one stderr line.
+
+    The line reads ``warning: <message>``; other warnings go to ``fallback``.
+    """
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        if not issubclass(category, ScenarioWarning):
+            fallback(message, category, filename, lineno, file, line)
+            return
+        sys.stderr.write(f"warning: {message}\n")
+        sys.stderr.flush()
+
+    return show
 
 
 if __name__ == "__main__":

@@ -115,6 +115,34 @@ class ScenarioError(ValueError):
     """
 
 
+class ScenarioWarning(UserWarning):
+    """A scenario setting that is valid but has no effect (e.g. one its ``kind`` ignores).
+
+    Issued (with :func:`warnings.warn`) when a scenario file is loaded; the command line prints it
+    as ``warning: <message>``.
+    """
+
+
+# Bounds that keep every number the program computes finite and every integer within its type
+# (float32 reaches 3.4e38, int32 2.1e9), with room for squares and products: map coordinates and
+# lengths up to 1e6 m (squared distances 1e12), speeds up to 1e4 m/s, times up to a day.
+#: Largest absolute map coordinate (m).
+COORD_MAX = 1e6
+#: Largest length: field of view, ranges, flight lengths (m).
+LENGTH_MAX = 1e6
+#: Largest speed (m/s).
+SPEED_MAX = 1e4
+#: Largest sensing step ``sim.dt`` (s) and control period ``dt * steps_per_epoch`` (s).
+DT_MAX = 3600.0
+PERIOD_MAX = 86400.0
+#: Most sensing steps in one trial, ``epochs * steps_per_epoch`` (the step counter is int32).
+STEPS_MAX = 10_000_000
+#: Most agents in a scenario.
+AGENTS_MAX = 1024
+#: Most imagined rollouts in one Q-value batch, ``population * samples`` (memory of one call).
+ROLLOUTS_MAX = 10_000_000
+
+
 def _fmt_field(owner: str, name: FieldPath) -> str:
     return format_key_path((owner, *_as_path(name)))
 
@@ -167,9 +195,12 @@ def check_bool(owner: str, name: FieldPath, value: Any) -> bool:
 
 
 def check_covariance(
-    owner: str, name: FieldPath, value: Any, dim: int
+    owner: str, name: FieldPath, value: Any, dim: int, *, limit: float | None = None
 ) -> tuple[tuple[float, ...], ...]:
-    """Validate a ``dim x dim`` symmetric positive-definite matrix given as nested sequences."""
+    """Validate a ``dim x dim`` symmetric positive-definite matrix given as nested sequences.
+
+    ``limit`` (when given) bounds every entry to ``[-limit, limit]``.
+    """
     path = _as_path(name)
     shown = show_value(value)
     if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray):
@@ -180,7 +211,13 @@ def check_covariance(
             raise ConfigError(
                 owner, path, f" = {shown} must be a {dim}x{dim} matrix: row {i} is not a list"
             )
-        rows.append(tuple(float(check_number(owner, (*path, i, j), v)) for j, v in enumerate(row)))
+        lo, hi = (None, None) if limit is None else (-limit, limit)
+        rows.append(
+            tuple(
+                float(check_number(owner, (*path, i, j), v, lo=lo, hi=hi))
+                for j, v in enumerate(row)
+            )
+        )
     if len(rows) != dim or any(len(r) != dim for r in rows):
         lengths = ", ".join(str(len(r)) for r in rows) or "-"
         raise ConfigError(
@@ -205,8 +242,13 @@ def _seq(owner: str, path: FieldPath, value: Any, what: str) -> tuple:
     return tuple(value)
 
 
-def check_point(owner: str, name: FieldPath, value: Any) -> tuple[float, float]:
-    """Validate an ``(x, y)`` pair of finite numbers; return it as a tuple of floats."""
+def check_point(
+    owner: str, name: FieldPath, value: Any, *, bound: float | None = None
+) -> tuple[float, float]:
+    """Validate an ``(x, y)`` pair of finite numbers; return it as a tuple of floats.
+
+    ``bound`` (when given) bounds both coordinates to ``[-bound, bound]``.
+    """
     path = _as_path(name)
     seq = _seq(owner, path, value, "a point [x, y]")
     if len(seq) != 2:
@@ -215,15 +257,23 @@ def check_point(owner: str, name: FieldPath, value: Any) -> tuple[float, float]:
             path,
             f" = {show_value(value)} must be a point [x, y] (2 numbers), got {len(seq)}",
         )
-    return tuple(float(check_number(owner, (*path, i), v)) for i, v in enumerate(seq))
+    lim = {} if bound is None else {"lo": -bound, "hi": bound}
+    return tuple(float(check_number(owner, (*path, i), v, **lim)) for i, v in enumerate(seq))
 
 
 def check_interval(
-    owner: str, name: FieldPath, value: Any, *, strict: bool = True, lo: float | None = None
+    owner: str,
+    name: FieldPath,
+    value: Any,
+    *,
+    strict: bool = True,
+    lo: float | None = None,
+    bound: float | None = None,
 ) -> tuple[float, float]:
     """Validate a ``(low, high)`` pair with ``low < high`` (``<=`` unless ``strict``).
 
-    ``lo`` (when given) is an exclusive lower bound on ``low``.
+    ``lo`` (when given) is an exclusive lower bound on ``low``; ``bound`` (when given) bounds
+    both numbers to ``[-bound, bound]``.
     """
     path = _as_path(name)
     seq = _seq(owner, path, value, "a pair [low, high]")
@@ -233,7 +283,8 @@ def check_interval(
             path,
             f" = {show_value(value)} must be a pair [low, high], got {len(seq)} numbers",
         )
-    a, b = (float(check_number(owner, (*path, i), v)) for i, v in enumerate(seq))
+    lim = {} if bound is None else {"lo": -bound, "hi": bound}
+    a, b = (float(check_number(owner, (*path, i), v, **lim)) for i, v in enumerate(seq))
     if lo is not None and a <= lo:
         raise ConfigError(owner, path, f" = {show_value(value)}: low must be > {lo!r}")
     if (a >= b) if strict else (a > b):
@@ -267,9 +318,9 @@ class SensorConfig:
     """A camera: square field of view and the paper's range-bearing noise.
 
     Attributes:
-        fov: Side of the square field of view (m), > 0.
-        alpha: Sensing-quality factor in ``R`` (> 0).
-        r0: Minimal effective range in ``R`` (m), > 0.
+        fov: Side of the square field of view (m), in (0, 1e6].
+        alpha: Sensing-quality factor in ``R``, in (0, 1e6].
+        r0: Minimal effective range in ``R`` (m), in (0, 1e6].
     """
 
     fov: float = 20.0
@@ -277,8 +328,10 @@ class SensorConfig:
     r0: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("fov", "alpha", "r0"):
-            _set(self, name, _float("sensor", name, getattr(self, name), lo=0.0, lo_open=True))
+        for name, hi in (("fov", LENGTH_MAX), ("alpha", 1e6), ("r0", LENGTH_MAX)):
+            _set(
+                self, name, _float("sensor", name, getattr(self, name), lo=0.0, lo_open=True, hi=hi)
+            )
 
 
 @dataclass(frozen=True)
@@ -288,20 +341,24 @@ class TrackerConfig:
     Attributes:
         p_d: Detection probability assumed by the tracker, in (0, 1].
         p_g: Gate probability (chi-square gate on the innovation), in (0, 1).
-        clutter_density: False-alarm (and new-target) density assumed by JPDA, per m^2, > 0.
+        clutter_density: False-alarm (and new-target) density assumed by JPDA, per m^2, in
+            [1e-12, 1e3].
             The simulation can have no clutter at all; JPDA still needs a density for the
             hypothesis "this measurement is not from this track".
         association: ``"exact"`` (dynamic programming over measurement subsets) or ``"lbp"``
             (loopy belief propagation).
-        lbp_iterations: Iterations of loopy belief propagation, >= 1.
+        lbp_iterations: Iterations of loopy belief propagation, in [1, 10000].
         confirm_m: Confirmation needs ``confirm_m`` detections ...
         confirm_n: ... in the last ``confirm_n`` counted scans (2 of 3).
         delete_m: Deletion after ``delete_m`` misses ...
         delete_n: ... in the last ``delete_n`` counted scans (5 of 5).
-        max_pos_cov_trace: Delete a track whose position-covariance trace exceeds this (m^2).
-        birth_vel_std: Standard deviation of the unknown velocity of a new track (m/s).
+        max_pos_cov_trace: Delete a track whose position-covariance trace exceeds this (m^2),
+            in (0, 1e12].
+        birth_vel_std: Standard deviation of the unknown velocity of a new track (m/s), in
+            (0, 1e4].
         birth_cov: Optional explicit 4x4 initial covariance of a new track (overrides the
-            default ``blockdiag(R(z), birth_vel_std^2 I)``).
+            default ``blockdiag(R(z), birth_vel_std^2 I)``); symmetric positive definite,
+            entries in [-1e12, 1e12].
         hit_threshold: A track counts a scan as a detection when ``1 - beta_0 >=`` this.
         max_tracks: Track slots per agent (static capacity ``T``).
         max_meas: Measurement slots per scan (static capacity ``M``).
@@ -330,10 +387,10 @@ class TrackerConfig:
         _set(
             self,
             "clutter_density",
-            _float(o, "clutter_density", self.clutter_density, lo=0.0, lo_open=True),
+            _float(o, "clutter_density", self.clutter_density, lo=1e-12, hi=1e3),
         )
         check_choice(o, "association", self.association, ("exact", "lbp"))
-        check_number(o, "lbp_iterations", self.lbp_iterations, lo=1, integer=True)
+        check_number(o, "lbp_iterations", self.lbp_iterations, lo=1, hi=10_000, integer=True)
         for m, n in (("confirm_m", "confirm_n"), ("delete_m", "delete_n")):
             check_number(o, n, getattr(self, n), lo=1, hi=64, integer=True)
             check_number(o, m, getattr(self, m), lo=1, hi=64, integer=True)
@@ -347,15 +404,15 @@ class TrackerConfig:
         _set(
             self,
             "max_pos_cov_trace",
-            _float(o, "max_pos_cov_trace", self.max_pos_cov_trace, lo=0.0, lo_open=True),
+            _float(o, "max_pos_cov_trace", self.max_pos_cov_trace, lo=0.0, lo_open=True, hi=1e12),
         )
         _set(
             self,
             "birth_vel_std",
-            _float(o, "birth_vel_std", self.birth_vel_std, lo=0.0, lo_open=True),
+            _float(o, "birth_vel_std", self.birth_vel_std, lo=0.0, lo_open=True, hi=SPEED_MAX),
         )
         if self.birth_cov is not None:
-            _set(self, "birth_cov", check_covariance(o, "birth_cov", self.birth_cov, 4))
+            _set(self, "birth_cov", check_covariance(o, "birth_cov", self.birth_cov, 4, limit=1e12))
         _set(
             self,
             "hit_threshold",
@@ -387,9 +444,10 @@ class AgentConfig:
     Attributes:
         start: Initial position ``(x, y)`` (m), inside the map.
         sensor: The agent's camera.
-        v_max: Maximal speed (m/s), > 0.
+        v_max: Maximal speed (m/s), in (0, 1e4].
         v0: Speed of the base policy (m/s), in ``(0, v_max]``.
-        d0: Base-policy radius (m): the base policy considers the tracks within ``d0``. ``None``
+        d0: Base-policy radius (m), in (0, 1e7]: the base policy considers the tracks within
+            ``d0``. ``None``
             means the diagonal of the field of view, ``sensor.fov * sqrt(2)`` (the paper's
             choice); see :attr:`base_radius`.
     """
@@ -405,14 +463,14 @@ class AgentConfig:
         _set(self, "start", check_point(o, "start", self.start))
         if not isinstance(self.sensor, SensorConfig):
             raise ConfigError(o, "sensor", f" must be a SensorConfig, got {self.sensor!r}")
-        _set(self, "v_max", _float(o, "v_max", self.v_max, lo=0.0, lo_open=True))
-        _set(self, "v0", _float(o, "v0", self.v0, lo=0.0, lo_open=True))
+        _set(self, "v_max", _float(o, "v_max", self.v_max, lo=0.0, lo_open=True, hi=SPEED_MAX))
+        _set(self, "v0", _float(o, "v0", self.v0, lo=0.0, lo_open=True, hi=SPEED_MAX))
         if self.v0 > self.v_max:
             raise ConfigError(
                 o, "v0", f" = {self.v0!r} exceeds v_max = {self.v_max!r}: allowed (0, v_max]"
             )
         if self.d0 is not None:
-            _set(self, "d0", _float(o, "d0", self.d0, lo=0.0, lo_open=True))
+            _set(self, "d0", _float(o, "d0", self.d0, lo=0.0, lo_open=True, hi=10 * LENGTH_MAX))
 
     @property
     def base_radius(self) -> float:
@@ -432,6 +490,65 @@ class AgentConfig:
         }
 
 
+def _orient(a: Sequence[float], b: Sequence[float], c: Sequence[float]) -> float:
+    return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+
+def _on_segment(a: Sequence[float], b: Sequence[float], c: Sequence[float]) -> bool:
+    """Whether ``c``, collinear with ``a b``, lies on the closed segment ``a b``."""
+    return min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+
+
+def _segments_meet(p1, p2, q1, q2) -> bool:
+    """Whether the closed segments ``p1 p2`` and ``q1 q2`` share a point (touching counts)."""
+    d1, d2 = _orient(q1, q2, p1), _orient(q1, q2, p2)
+    d3, d4 = _orient(p1, p2, q1), _orient(p1, p2, q2)
+    if ((d1 > 0) != (d2 > 0) and d1 != 0 and d2 != 0) and (
+        (d3 > 0) != (d4 > 0) and d3 != 0 and d4 != 0
+    ):
+        return True
+    return (
+        (d1 == 0 and _on_segment(q1, q2, p1))
+        or (d2 == 0 and _on_segment(q1, q2, p2))
+        or (d3 == 0 and _on_segment(p1, p2, q1))
+        or (d4 == 0 and _on_segment(p1, p2, q2))
+    )
+
+
+def polygon_simplicity_problem(pts: Sequence[tuple[float, float]]) -> str | None:
+    """Why a closed polygon (vertices in order) is not simple; None when it is.
+
+    Simple: no vertex repeated, and edges meet only where consecutive edges share their vertex
+    (no crossing, touching or overlapping edges, no spike folding an edge back onto the next).
+    """
+    n = len(pts)
+    seen: dict[tuple[float, float], int] = {}
+    for i, p in enumerate(pts):
+        if p in seen:
+            return f"vertex {i} {show_value(p)} repeats vertex {seen[p]}"
+        seen[p] = i
+    edges = [(pts[i], pts[(i + 1) % n]) for i in range(n)]
+
+    def show_edge(i: int) -> str:
+        return f"edge {i} ({show_value(edges[i][0])} -> {show_value(edges[i][1])})"
+
+    for i in range(n):
+        a, b = edges[i]
+        c = edges[(i + 1) % n][1]
+        # consecutive edges a->b, b->c overlap when c folds back along a->b
+        if (
+            _orient(a, b, c) == 0
+            and (a[0] - b[0]) * (c[0] - b[0]) + (a[1] - b[1]) * (c[1] - b[1]) > 0
+        ):
+            return f"{show_edge(i)} and {show_edge((i + 1) % n)} overlap (the boundary folds back)"
+        for j in range(i + 2, n):
+            if i == 0 and j == n - 1:  # edge 0 and the last edge share vertex 0
+                continue
+            if _segments_meet(a, b, *edges[j]):
+                return f"{show_edge(i)} meets {show_edge(j)}"
+    return None
+
+
 def _polygon_area(pts: Sequence[tuple[float, float]]) -> float:
     s = 0.0
     for (x0, y0), (x1, y1) in zip(pts, (*pts[1:], pts[0]), strict=True):
@@ -444,11 +561,14 @@ class MapConfig:
     """The area and its occluding regions (vegetation).
 
     Attributes:
-        x_range: ``(x_min, x_max)`` of the area (m), ``x_min < x_max``.
-        y_range: ``(y_min, y_max)`` of the area (m), ``y_min < y_max``.
+        x_range: ``(x_min, x_max)`` of the area (m), ``x_min < x_max``, both in [-1e6, 1e6].
+        y_range: ``(y_min, y_max)`` of the area (m), ``y_min < y_max``, both in [-1e6, 1e6].
         rects: Occluding rectangles ``(x_min, x_max, y_min, y_max)`` with ``x_min <= x_max`` and
-            ``y_min <= y_max`` (they may reach outside the area).
-        polygons: Occluding simple polygons, each at least 3 ``(x, y)`` vertices, non-zero area.
+            ``y_min <= y_max`` (they may reach outside the area; coordinates in [-1e7, 1e7]); at
+            most 10000.
+        polygons: Occluding simple polygons (edges meet only at the vertex consecutive edges
+            share: no bow-ties), each 3 to 1000 ``(x, y)`` vertices in [-1e7, 1e7], non-zero
+            area; at most 1000.
     """
 
     x_range: tuple[float, float] = (-40.0, 100.0)
@@ -458,11 +578,14 @@ class MapConfig:
 
     def __post_init__(self) -> None:
         o = "map"
-        _set(self, "x_range", check_interval(o, "x_range", self.x_range))
-        _set(self, "y_range", check_interval(o, "y_range", self.y_range))
+        _set(self, "x_range", check_interval(o, "x_range", self.x_range, bound=COORD_MAX))
+        _set(self, "y_range", check_interval(o, "y_range", self.y_range, bound=COORD_MAX))
         what = "a list of rectangles [x_min, x_max, y_min, y_max]"
         rects = []
-        for i, r in enumerate(_seq(o, "rects", self.rects, what)):
+        rect_seq = _seq(o, "rects", self.rects, what)
+        if len(rect_seq) > 10_000:
+            raise ConfigError(o, "rects", f" has {len(rect_seq)} rectangles: allowed at most 10000")
+        for i, r in enumerate(rect_seq):
             r_seq = _seq(o, ("rects", i), r, "a rectangle [x_min, x_max, y_min, y_max]")
             if len(r_seq) != 4:
                 raise ConfigError(
@@ -472,7 +595,8 @@ class MapConfig:
                     f"got {len(r_seq)}",
                 )
             x0, x1, y0, y1 = (
-                float(check_number(o, ("rects", i, j), v)) for j, v in enumerate(r_seq)
+                float(check_number(o, ("rects", i, j), v, lo=-10 * COORD_MAX, hi=10 * COORD_MAX))
+                for j, v in enumerate(r_seq)
             )
             if x0 > x1 or y0 > y1:
                 raise ConfigError(
@@ -485,9 +609,21 @@ class MapConfig:
         _set(self, "rects", tuple(rects))
         polys = []
         what = "a list of polygons (lists of [x, y] vertices)"
-        for i, p in enumerate(_seq(o, "polygons", self.polygons, what)):
+        poly_seq = _seq(o, "polygons", self.polygons, what)
+        if len(poly_seq) > 1_000:
+            raise ConfigError(o, "polygons", f" has {len(poly_seq)} polygons: allowed at most 1000")
+        for i, p in enumerate(poly_seq):
             p_seq = _seq(o, ("polygons", i), p, "a polygon (a list of [x, y] vertices)")
-            pts = tuple(check_point(o, ("polygons", i, j), v) for j, v in enumerate(p_seq))
+            if len(p_seq) > 1_000:
+                raise ConfigError(
+                    o,
+                    ("polygons", i),
+                    f" has {len(p_seq)} vertices: allowed 3 to 1000 per polygon",
+                )
+            pts = tuple(
+                check_point(o, ("polygons", i, j), v, bound=10 * COORD_MAX)
+                for j, v in enumerate(p_seq)
+            )
             if len(pts) < 3:
                 raise ConfigError(
                     o,
@@ -496,7 +632,19 @@ class MapConfig:
                 )
             if abs(_polygon_area(pts)) <= 1e-12:
                 raise ConfigError(
-                    o, ("polygons", i), f" = {show_value(p)} has zero area (collinear vertices)"
+                    o,
+                    ("polygons", i),
+                    f" = {show_value(p)} has zero area (collinear vertices): allowed polygons "
+                    "enclose a positive area",
+                )
+            why = polygon_simplicity_problem(pts)
+            if why is not None:
+                raise ConfigError(
+                    o,
+                    ("polygons", i),
+                    f" = {show_value(p)} is not a simple polygon: {why}; allowed: vertices in "
+                    "order around the boundary, edges meeting only at the vertex two consecutive "
+                    "edges share (a self-intersecting 'bow-tie' has no well-defined inside)",
                 )
             polys.append(pts)
         _set(self, "polygons", tuple(polys))
@@ -700,16 +848,18 @@ class TruthConfig:
         n_targets: Number of targets. ``"levy"``: required unless routes are given (then it
             defaults to their number); ``"route"``/``"replay"``: ``None`` or equal to the number
             of routes / of target ids in the file.
-        speed_range: ``(low, high)`` target speed (m/s), ``0 < low <= high``.
+        speed_range: ``(low, high)`` target speed (m/s), ``0 < low <= high <= 1e4``.
         levy_exponent: Tail index of the Pareto flight lengths, in (0, 3).
-        levy_min_step: Shortest flight (m), > 0.
-        levy_max_step: Longest flight (m), ``>= levy_min_step``.
-        bend: Standard deviation of the heading change per flight (rad), >= 0.
+        levy_min_step: Shortest flight (m), in (0, 1e6].
+        levy_max_step: Longest flight (m), in ``[levy_min_step, 1e6]``.
+        bend: Standard deviation of the heading offset per flight (rad), in [0, 100]
+            (``"route"`` only).
         truth_seed: Seed of the truth's random draws, in ``[0, 2^31 - 1]``.
         per_trial: ``False``: every trial shares one truth (drawn from ``truth_seed``);
             ``True``: each trial draws its own.
         replay_file: CSV path for ``"replay"`` (relative paths are resolved against the
-            scenario file's folder by the loader).
+            scenario file's folder by the loader); an error with another ``kind``, which would
+            ignore it.
     """
 
     kind: str = "route"
@@ -737,7 +887,9 @@ class TruthConfig:
         _set(
             self,
             "speed_range",
-            check_interval(o, "speed_range", self.speed_range, strict=False, lo=0.0),
+            check_interval(
+                o, "speed_range", self.speed_range, strict=False, lo=0.0, bound=SPEED_MAX
+            ),
         )
         _set(
             self,
@@ -749,9 +901,13 @@ class TruthConfig:
         _set(
             self,
             "levy_min_step",
-            _float(o, "levy_min_step", self.levy_min_step, lo=0.0, lo_open=True),
+            _float(o, "levy_min_step", self.levy_min_step, lo=0.0, lo_open=True, hi=LENGTH_MAX),
         )
-        _set(self, "levy_max_step", _float(o, "levy_max_step", self.levy_max_step, lo=0.0))
+        _set(
+            self,
+            "levy_max_step",
+            _float(o, "levy_max_step", self.levy_max_step, lo=0.0, hi=LENGTH_MAX),
+        )
         if self.levy_max_step < self.levy_min_step:
             raise ConfigError(
                 o,
@@ -759,7 +915,7 @@ class TruthConfig:
                 f" = {self.levy_max_step!r} is below levy_min_step = {self.levy_min_step!r}: "
                 "allowed [levy_min_step, inf)",
             )
-        _set(self, "bend", _float(o, "bend", self.bend, lo=0.0))
+        _set(self, "bend", _float(o, "bend", self.bend, lo=0.0, hi=100.0))
         check_number(o, "truth_seed", self.truth_seed, lo=0, hi=2**31 - 1, integer=True)
         check_bool(o, "per_trial", self.per_trial)
         if self.replay_file is not None:
@@ -770,6 +926,14 @@ class TruthConfig:
                     o, "replay_file", f" must be a file path, got {show_value(self.replay_file)}"
                 )
         replay = None
+        if self.kind != "replay" and self.replay_file is not None:
+            raise ConfigError(
+                o,
+                "replay_file",
+                f' = {show_value(self.replay_file)} is only read by truth.kind = "replay" '
+                f'(kind is "{self.kind}", which would ignore it): set kind = "replay" or remove '
+                "replay_file",
+            )
         if self.kind == "route":
             if not routes:
                 raise ConfigError(
@@ -844,12 +1008,15 @@ class SimConfig:
     """The simulated world's timing and sensing.
 
     Attributes:
-        dt: Sensing step (s), > 0 (0.2 s = the paper's 5 Hz).
-        steps_per_epoch: Sensing steps per control epoch, >= 1 (5: control at 1 Hz).
-        epochs: Control epochs per trial, >= 1.
+        dt: Sensing step (s), in (0, 3600] (0.2 s = the paper's 5 Hz); the control period
+            ``dt * steps_per_epoch`` is at most a day.
+        steps_per_epoch: Sensing steps per control epoch, in [1, 10000] (5: control at 1 Hz).
+        epochs: Control epochs per trial, in [1, 1000000], with ``epochs * steps_per_epoch``
+            at most 10^7 sensing steps.
         p_d: Simulated detection probability, in (0, 1].
-        noise_scale: The simulated measurement noise covariance is ``noise_scale * R``, > 0.
-        clutter_rate: False alarms per m^2 of field of view per scan, >= 0.
+        noise_scale: The simulated measurement noise covariance is ``noise_scale * R``, in
+            (0, 1e6].
+        clutter_rate: False alarms per m^2 of field of view per scan, in [0, 1e3].
     """
 
     dt: float = 0.2
@@ -861,12 +1028,33 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         o = "sim"
-        _set(self, "dt", _float(o, "dt", self.dt, lo=0.0, lo_open=True))
+        _set(self, "dt", _float(o, "dt", self.dt, lo=0.0, lo_open=True, hi=DT_MAX))
         check_number(o, "steps_per_epoch", self.steps_per_epoch, lo=1, hi=10_000, integer=True)
         check_number(o, "epochs", self.epochs, lo=1, hi=1_000_000, integer=True)
+        if self.epochs * self.steps_per_epoch > STEPS_MAX:
+            raise ConfigError(
+                o,
+                "epochs",
+                f" = {self.epochs} times steps_per_epoch = {self.steps_per_epoch} is "
+                f"{self.epochs * self.steps_per_epoch} sensing steps per trial: allowed at most "
+                f"{STEPS_MAX} (epochs <= {STEPS_MAX // self.steps_per_epoch} with this "
+                "steps_per_epoch)",
+            )
+        if self.dt * self.steps_per_epoch > PERIOD_MAX:
+            raise ConfigError(
+                o,
+                "dt",
+                f" = {self.dt!r} times steps_per_epoch = {self.steps_per_epoch} is a control "
+                f"period of {self.dt * self.steps_per_epoch!r} s: allowed at most {PERIOD_MAX!r} s "
+                "(one day)",
+            )
         _set(self, "p_d", _float(o, "p_d", self.p_d, lo=0.0, hi=1.0, lo_open=True))
-        _set(self, "noise_scale", _float(o, "noise_scale", self.noise_scale, lo=0.0, lo_open=True))
-        _set(self, "clutter_rate", _float(o, "clutter_rate", self.clutter_rate, lo=0.0))
+        _set(
+            self,
+            "noise_scale",
+            _float(o, "noise_scale", self.noise_scale, lo=0.0, lo_open=True, hi=1e6),
+        )
+        _set(self, "clutter_rate", _float(o, "clutter_rate", self.clutter_rate, lo=0.0, hi=1e3))
 
     @property
     def period(self) -> float:
@@ -891,7 +1079,8 @@ class ConsensusConfig:
     """Consensus (KLA information averaging) between agents in communication range.
 
     Attributes:
-        comm_range: Communication range d_c (m), >= 0.
+        comm_range: Communication range d_c (m), in [0, 1e9] (beyond the map's diagonal: always
+            in range).
         iterations: Consensus iterations L per sensing step, in [0, 1000] (0 = no consensus).
         weights: ``"paper"`` (``1 / (1 + d(i))``) or ``"metropolis"``.
         gate_prob: Gate probability of the track-to-track association, in (0, 1).
@@ -904,7 +1093,7 @@ class ConsensusConfig:
 
     def __post_init__(self) -> None:
         o = "consensus"
-        _set(self, "comm_range", _float(o, "comm_range", self.comm_range, lo=0.0))
+        _set(self, "comm_range", _float(o, "comm_range", self.comm_range, lo=0.0, hi=1e9))
         check_number(o, "iterations", self.iterations, lo=0, hi=1000, integer=True)
         check_choice(o, "weights", self.weights, CONSENSUS_WEIGHTS)
         _set(
@@ -928,9 +1117,11 @@ class PlannerConfig:
         reward: ``"info_trace"`` (trace of the information matrices) or ``"pos_cov_trace"``
             (minus the trace of the position covariances).
         fidelity: ``"information"`` (information-filter imagination) or ``"tracker"`` (the full
-            tracker step inside the rollout).
-        population: Differential Evolution population per agent, >= 4.
-        generations: DE generations, >= 1.
+            tracker step inside the rollout; refused for planning for now, see
+            :func:`check_fidelity_usable`).
+        population: Differential Evolution population per agent, in [4, 100000], with
+            ``population * samples`` at most 10^7 rollouts per Q-value call.
+        generations: DE generations, in [1, 100000].
         de_f: DE differential weight F, in (0, 2].
         de_cr: DE crossover probability CR, in [0, 1].
         strategy: ``"rand1bin"`` or ``"best1bin"``.
@@ -964,6 +1155,14 @@ class PlannerConfig:
         check_choice(o, "fidelity", self.fidelity, ("information", "tracker"))
         check_number(o, "population", self.population, lo=4, hi=100_000, integer=True)
         check_number(o, "generations", self.generations, lo=1, hi=100_000, integer=True)
+        if self.population * self.samples > ROLLOUTS_MAX:
+            raise ConfigError(
+                o,
+                "population",
+                f" = {self.population} times samples = {self.samples} is "
+                f"{self.population * self.samples} imagined rollouts per Q-value call: allowed at "
+                f"most {ROLLOUTS_MAX}",
+            )
         _set(self, "de_f", _float(o, "de_f", self.de_f, lo=0.0, hi=2.0, lo_open=True))
         _set(self, "de_cr", _float(o, "de_cr", self.de_cr, lo=0.0, hi=1.0))
         check_choice(o, "strategy", self.strategy, ("rand1bin", "best1bin"))
@@ -981,6 +1180,36 @@ class PlannerConfig:
     def to_dict(self) -> dict[str, Any]:
         """Fields as a JSON-ready dictionary."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+#: Why ``planner.fidelity = "tracker"`` is refused for planning (None once it is usable again).
+#: Measured on the 2-core CPU (jax 0.10.2): ``q_values_from_samples`` jitted with the tracker
+#: fidelity at the planner's sizes (parking, population 32, 50 samples, horizon 5) compiled in
+#: 8-15 s and then never returned from its first call in 2 of 2 attempts: every one of the 23
+#: threads waited on a futex (the main thread in ``BlockUntilReady``, XLA's Eigen workers idle),
+#: no CPU was used. With ``XLA_FLAGS=--xla_cpu_enable_concurrency_optimized_scheduler=false``
+#: 3 of 3 calls returned, in 13 s each (a decision of agent-by-agent would take minutes); at a
+#: small size (population 8, 10 samples, horizon 3) 6 of 6 calls returned in 0.3 s. See
+#: ``docs/planning.md``.
+TRACKER_FIDELITY_REFUSAL: str | None = (
+    "is not available for planning: its Q-value, jitted at the planner's sizes, can deadlock "
+    "inside XLA's CPU runtime (the call never returns; every thread waits) and takes about 13 s "
+    'per population of 32 when it does return; use "information" (the default) until this is '
+    "fixed (jaxmtt issue 15, docs/planning.md)"
+)
+
+
+def check_fidelity_usable(planner: PlannerConfig) -> None:
+    """Refuse a planner fidelity that cannot be used for planning yet (see the constant above).
+
+    Called where a scenario enters a run (the scenario file loader, ``make_policy``), before
+    anything is compiled; the Q-value kernels themselves stay callable for tests and research.
+
+    Raises:
+        ConfigError: ``planner.fidelity`` is ``"tracker"`` (the message says why).
+    """
+    if planner.fidelity == "tracker" and TRACKER_FIDELITY_REFUSAL is not None:
+        raise ConfigError("planner", "fidelity", f' = "tracker" {TRACKER_FIDELITY_REFUSAL}')
 
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\Z")
@@ -1010,7 +1239,8 @@ class Scenario:
         tracker: Every agent's tracker.
         consensus: Information consensus.
         planner: Rollout planner.
-        target_sigma_a: Acceleration noise of the trackers' NCV motion model (m/s^2), > 0.
+        target_sigma_a: Acceleration noise of the trackers' NCV motion model (m/s^2), in
+            (0, 1e3].
     """
 
     name: str
@@ -1046,6 +1276,8 @@ class Scenario:
             raise ConfigError(
                 "", "agents", " is empty: a scenario needs at least one agent ([[agents]] table)"
             )
+        if len(agents) > AGENTS_MAX:
+            raise ConfigError("", "agents", f" has {len(agents)} agents: allowed 1 to {AGENTS_MAX}")
         for i, a in enumerate(agents):
             if not isinstance(a, AgentConfig):
                 raise ConfigError("", ("agents", i), f" must be an AgentConfig, got {a!r}")
@@ -1053,8 +1285,19 @@ class Scenario:
         _set(
             self,
             "target_sigma_a",
-            _float("", "target_sigma_a", self.target_sigma_a, lo=0.0, lo_open=True),
+            _float("", "target_sigma_a", self.target_sigma_a, lo=0.0, lo_open=True, hi=1e3),
         )
+        pl = self.planner
+        joint = pl.all_at_once_population_per_dim * 2 * len(agents)
+        if joint * pl.samples > ROLLOUTS_MAX:
+            raise ConfigError(
+                "",
+                ("planner", "all_at_once_population_per_dim"),
+                f" = {pl.all_at_once_population_per_dim} gives a joint population of {joint} "
+                f"({len(agents)} agents, 2 dimensions each) times samples = {pl.samples} = "
+                f"{joint * pl.samples} imagined rollouts per Q-value call: allowed at most "
+                f"{ROLLOUTS_MAX}",
+            )
         m = self.map
         where = (
             f"is outside the map: allowed x in [{m.x_range[0]!r}, {m.x_range[1]!r}] (map.x_range), "

@@ -294,7 +294,7 @@ def test_toml_round_trip_of_every_feature(tmp_path):
 @settings(max_examples=40, deadline=None)
 @given(
     fov=st.floats(1e-6, 1e6),
-    alpha=st.floats(1e-9, 1e9),
+    alpha=st.floats(1e-9, 1e6),
     lo=st.floats(1e-6, 1e3),
     extra=st.floats(0, 1e3),
     seed=st.integers(0, 2**31 - 1),
@@ -549,7 +549,7 @@ MALFORMED = {
     ),
     "negative_fov": (
         _BASE + "[[agents]]\nstart = [0, 0]\n[[agents]]\nstart = [1, 1]\nfov = -20\n",
-        "agents[1].fov = -20 is out of range: allowed (0.0, inf)",
+        "agents[1].fov = -20 is out of range: allowed (0.0, 1000000.0]",
     ),
     "empty_agent_list": (_BASE + "agents = []\n", "agents is empty"),
     "unknown_top_level_key": (

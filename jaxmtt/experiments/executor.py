@@ -41,6 +41,10 @@ if TYPE_CHECKING:
 BACKENDS = ("local", "ray")
 
 
+class TimeLimitExceeded(RuntimeError):
+    """A run stopped by its time limit (``jaxmtt run --max-hours``); finished trials are kept."""
+
+
 @dataclass(frozen=True)
 class Chunk:
     """Trials of one policy to compute together (one task).
@@ -75,6 +79,11 @@ class ChunkResult:
 
 def result_arrays(res: TrialResult) -> dict[str, np.ndarray]:
     """Flatten a trial's arrays into named numpy arrays (the npz layout)."""
+    return {k: np.asarray(v) for k, v in _named_arrays(res).items()}
+
+
+def _named_arrays(res: Any) -> dict[str, Any]:
+    """The npz names of a trial's leaves (arrays, or shapes under ``jax.eval_shape``)."""
     out = {
         "truth_pos": res.truth.pos,
         "truth_vel": res.truth.vel,
@@ -88,7 +97,69 @@ def result_arrays(res: TrialResult) -> dict[str, np.ndarray]:
     }
     for name, arr in res.tables._asdict().items():
         out[f"tracks_{name}"] = arr
-    return {k: np.asarray(v) for k, v in out.items()}
+    return out
+
+
+def estimate_trial_bytes(scenario: Scenario) -> int:
+    """About how many bytes one trial's arrays take (in memory; a trial file is at most this).
+
+    Counted from the scenario's sizes, without tracing anything: truth, agent paths and every
+    agent's track table at every epoch (the largest part: ``epochs x agents x track slots x``
+    about 100 bytes in float32). Within a few percent of :func:`trial_layout` (tested).
+    """
+    import jax
+
+    f = 8 if jax.config.jax_enable_x64 else 4
+    sim, tr = scenario.sim, scenario.tracker
+    s = sim.n_steps + 1
+    n, k, e, t = scenario.n_agents, scenario.num_targets, sim.epochs, tr.max_tracks
+    truth = s * k * (4 * f + 1)
+    agents = s * n * 3 * f + e * n * (3 * f + 4) + e * f
+    tables = e * n * t * (20 * f + 12 + tr.window)
+    return truth + agents + tables
+
+
+@functools.lru_cache(maxsize=32)
+def trial_layout(scenario: Scenario, policy: str, seed: int) -> dict[str, tuple[tuple, str]]:
+    """What a trial file of ``policy`` holds: ``{name: (shape, dtype string)}``.
+
+    Found by ``jax.eval_shape`` of the trial function (traced, not compiled: seconds for the
+    planning policies), so it follows the code whatever arrays a trial gains. Used to check
+    trial files that the manifest does not record (written by an older jaxmtt, or copied in).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from jaxmtt.sim.closed_loop import trial_key
+
+    shapes = jax.eval_shape(
+        trial_function(scenario, policy, seed), trial_key(seed, 0), jnp.int32(0)
+    )
+    return {
+        k: (tuple(int(d) for d in v.shape), np.dtype(v.dtype).str)
+        for k, v in _named_arrays(shapes).items()
+    }
+
+
+def layout_problem(
+    arrays: dict[str, np.ndarray], layout: dict[str, tuple[tuple, str]]
+) -> str | None:
+    """Why decoded trial ``arrays`` differ from ``layout`` (:func:`trial_layout`); None if not."""
+    missing = sorted(set(layout) - set(arrays))
+    extra = sorted(set(arrays) - set(layout))
+    if missing or extra:
+        parts = ([f"lacks {', '.join(missing)}"] if missing else []) + (
+            [f"has unexpected {', '.join(extra)}"] if extra else []
+        )
+        return "its arrays do not match a trial of this configuration: " + "; ".join(parts)
+    for k, (shape, dtype) in layout.items():
+        a = arrays[k]
+        if tuple(a.shape) != shape or a.dtype.str != dtype:
+            return (
+                f"array {k} is {a.dtype.str}{list(a.shape)} where a trial of this configuration "
+                f"has {dtype}{list(shape)}"
+            )
+    return None
 
 
 @functools.lru_cache(maxsize=32)
@@ -298,6 +369,7 @@ def execute(
     workers: int = 1,
     backend: str = "local",
     ray_address: str | None = None,
+    deadline: float | None = None,
 ) -> Iterator[ChunkResult]:
     """Compute ``chunks`` with the chosen backend; yield each result as it finishes.
 
@@ -309,21 +381,34 @@ def execute(
         workers: Worker processes (``local``) or CPUs of a local Ray instance (``ray``).
         backend: ``"local"`` or ``"ray"``.
         ray_address: Address of a running Ray cluster (``ray`` only; default: start a local one).
+        deadline: ``time.perf_counter()`` value after which :class:`TimeLimitExceeded` is
+            raised: at once while waiting on workers or Ray, between chunks in this process (a
+            compiled call cannot be interrupted).
     """
     if backend not in BACKENDS:
         raise ValueError(f"--backend {backend!r}: choose one of {list(BACKENDS)}")
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
     if backend == "ray":
-        yield from _execute_ray(scenario, seed, chunks, batch, workers, ray_address)
+        yield from _execute_ray(scenario, seed, chunks, batch, workers, ray_address, deadline)
     elif workers == 1 or len(chunks) <= 1:
         for c in chunks:
+            _check_deadline(deadline)
             yield compute_chunk(scenario, seed, c, batch)
     else:
-        yield from _execute_pool(scenario, seed, chunks, batch, workers)
+        yield from _execute_pool(scenario, seed, chunks, batch, workers, deadline)
 
 
-def _execute_pool(scenario, seed, chunks, batch, workers) -> Iterator[ChunkResult]:
+def _check_deadline(deadline: float | None) -> None:
+    if deadline is not None and time.perf_counter() > deadline:
+        raise TimeLimitExceeded("the time limit was reached")
+
+
+def _wait_s(deadline: float | None) -> float | None:
+    return None if deadline is None else max(0.0, deadline - time.perf_counter())
+
+
+def _execute_pool(scenario, seed, chunks, batch, workers, deadline=None) -> Iterator[ChunkResult]:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -337,7 +422,11 @@ def _execute_pool(scenario, seed, chunks, batch, workers) -> Iterator[ChunkResul
             with _sigint_ignored():  # a worker spawned now inherits "ignore Ctrl-C"
                 pending = {pool.submit(compute_chunk, scenario, seed, c, batch) for c in phase}
             while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                done, pending = wait(
+                    pending, timeout=_wait_s(deadline), return_when=FIRST_COMPLETED
+                )
+                if not done:
+                    _check_deadline(deadline)
                 for f in done:
                     yield f.result()
     except BaseException:  # Ctrl-C, an error, or the consumer stopped: stop the workers now
@@ -348,7 +437,9 @@ def _execute_pool(scenario, seed, chunks, batch, workers) -> Iterator[ChunkResul
         pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _execute_ray(scenario, seed, chunks, batch, workers, address) -> Iterator[ChunkResult]:
+def _execute_ray(
+    scenario, seed, chunks, batch, workers, address, deadline=None
+) -> Iterator[ChunkResult]:
     try:
         import ray
     except ImportError as exc:
@@ -372,7 +463,10 @@ def _execute_ray(scenario, seed, chunks, batch, workers, address) -> Iterator[Ch
         for phase in (first, rest):
             pending = [task.remote(scenario, seed, c, batch) for c in phase]
             while pending:
-                done, pending = ray.wait(pending, num_returns=1)
+                done, pending = ray.wait(pending, num_returns=1, timeout=_wait_s(deadline))
+                if not done:
+                    _check_deadline(deadline)
+                    continue
                 yield ray.get(done[0])
     finally:
         if started:

@@ -1,19 +1,25 @@
 """``jaxmtt merge``: combine the outputs of shards (``jaxmtt run --shard k/n``) into one directory.
 
-The inputs must all hold the same configuration (hash and seed in their ``config.json``); a
-mixed set is refused before anything is written. Trial files are copied (a trial present in more
-than one input must have identical bytes, which the determinism of ``jaxmtt run`` guarantees),
-the timing logs are concatenated and the summary is rebuilt from all trial files.
+The inputs must all hold the same configuration (hash and seed in their ``config.json``), and
+every trial file of every input must match its directory's manifest; a mixed set, a damaged file
+(named with the input it is in) or a trial that differs between inputs is refused before anything
+is written, and a merge that fails while writing a new ``--out`` removes it. Trial files are
+copied (a trial present in more than one input must have identical arrays, which the determinism
+of ``jaxmtt run`` guarantees) and recorded in the output's manifest, the timing logs are
+concatenated and the summary is rebuilt from all trial files.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from jaxmtt.experiments.manifest import Manifest, rel_name, sha256_bytes
 from jaxmtt.experiments.results import (
     _ranges,
     load_results,
@@ -37,7 +43,9 @@ def merge_results(inputs: list[Path], out: Path) -> dict[str, Any]:
 
     Raises:
         ValueError: No inputs, an input is not a results directory, the inputs hold different
-            configurations, or two inputs disagree on a trial.
+            configurations, a trial file fails its directory's manifest, a timing log is
+            invalid, or two inputs disagree on a trial. Nothing is written then; a failure while
+            writing a new ``out`` removes it.
     """
     if not inputs:
         raise ValueError("merge: give at least one results directory")
@@ -56,46 +64,41 @@ def merge_results(inputs: list[Path], out: Path) -> dict[str, Any]:
             "merge: the directories hold different configurations; merge only shards of one "
             "run (same scenario, epochs and seed):\n" + "\n".join(lines)
         )
+    # every check before anything is written: every input's trial files against its manifest
     loaded = {d: load_results(d) for d in inputs}  # summaries as they were before the merge
+    for d in inputs:
+        read_timings(d)  # a bad timing line is named now, not after the copy
     first = loaded[inputs[0]]
     out_is_input = out.resolve() in unique
     sources = list(inputs)
-    if not out_is_input and ((out / "config.json").exists() or (out / "trials").exists()):
+    out_had_results = (out / "config.json").exists() or (out / "trials").exists()
+    if not out_is_input and out_had_results:
         # what --out already holds must be of this configuration and agree trial by trial
-        _claim_directory(out, first.scenario, first.seed, force=False, hint="another --out")
+        _check_out(out, first.config_hash, first.seed)
+        opened = {**loaded, out: load_results(out)}
+        read_timings(out)
         sources.insert(0, out)
-    plan: dict[tuple[str, str], Path] = {}  # every trial is checked before anything is copied
+    else:
+        opened = loaded
+    plan: dict[tuple[str, str], tuple[Path, Path]] = {}  # (policy, name) -> (source dir, file)
     for d in sources:
-        res = loaded[d] if d in loaded else load_results(d)
+        res = opened[d]
         for p in res.policies:
             for k in res.trial_ids(p):
                 src = res.trial_path(p, k)
-                prev = plan.setdefault((p, src.name), src)
+                prev_dir, prev = plan.setdefault((p, src.name), (d, src))
                 if prev != src and not _same_trial(prev, src):
                     raise ValueError(
-                        f"merge: trial {k} of {p!r} differs between {prev.parent.parent.parent} "
-                        f"and {d}; these are not shards of one run (nothing was copied)"
+                        f"merge: trial {k} of {p!r} differs between {prev_dir} and {d}; these are "
+                        "not shards of one run (nothing was written)"
                     )
-    if not out_is_input:
-        _claim_directory(out, first.scenario, first.seed, force=False, hint="another --out")
-    for (p, name), src in plan.items():
-        dst = out / "trials" / p / name
-        if not dst.exists():
-            write_bytes(dst, src.read_bytes())
-    for d in inputs:
-        if d.resolve() == out.resolve() or not (d / "timings").is_dir():
-            continue
-        for log in sorted((d / "timings").glob("*.jsonl")):
-            dst = out / "timings" / log.name
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            text = log.read_text()
-            with open(dst, "a+") as f:
-                f.seek(0, 2)
-                if f.tell():  # a killed run may have left the last line unterminated
-                    f.seek(f.tell() - 1)
-                    if f.read(1) != "\n":
-                        f.write("\n")
-                f.write(text if text.endswith("\n") or not text else text + "\n")
+    created = not os.path.lexists(out)
+    try:
+        _write_merge(out, inputs, opened, plan, out_is_input)
+    except BaseException:
+        if created and os.path.lexists(out):  # a failed merge leaves no half-written --out
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     merged = load_results(out)
     timings = read_timings(out)
     runs = []
@@ -114,16 +117,21 @@ def merge_results(inputs: list[Path], out: Path) -> dict[str, Any]:
     summaries = [r.summary for r in loaded.values() if r.summary]
     walls, shards, wall_sum = [], [], 0.0
     for s in summaries:  # an input that is itself a merge contributes its own shards
-        ex = s.get("execution", {})
-        walls.append(float(s.get("wall_s", 0.0)))
+        ex = s.get("execution") if isinstance(s.get("execution"), dict) else {}
+        walls.append(_number(s.get("wall_s")))
         if "merged_from" in ex:
-            shards += list(ex.get("shards", []))
-            wall_sum += float(ex.get("wall_s_sum", 0.0))
+            shards += list(ex.get("shards") or [])
+            wall_sum += _number(ex.get("wall_s_sum"))
         else:
             shards.append(ex.get("shard"))
             wall_sum += walls[-1]
     requested = max(
-        (s.get("execution", {}).get("trials_requested") or 0 for s in summaries), default=0
+        (
+            int(_number(s["execution"].get("trials_requested")))
+            for s in summaries
+            if isinstance(s.get("execution"), dict)
+        ),
+        default=0,
     )
     execution = {
         "merged_from": [str(d) for d in inputs],
@@ -141,6 +149,63 @@ def merge_results(inputs: list[Path], out: Path) -> dict[str, Any]:
     )
     write_json(out / "summary.json", summary)
     return summary
+
+
+def _number(v: Any) -> float:
+    """A finite number from a summary field, 0.0 for anything else (null, a string)."""
+    ok = isinstance(v, int | float) and not isinstance(v, bool)
+    return float(v) if ok and np.isfinite(v) else 0.0
+
+
+def _check_out(out: Path, config_hash: str, seed: int) -> None:
+    """Refuse an ``--out`` that holds results of another configuration (without writing)."""
+    if not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a directory")
+    if not (out / "config.json").exists():
+        raise ValueError(
+            f"--out {out}: the directory holds trial files but no config.json (their "
+            "configuration is unknown); use another --out"
+        )
+    ident = read_identity(out)
+    if (ident["config_hash"], ident["seed"]) != (config_hash, seed):
+        raise ValueError(
+            f"--out {out}: the directory holds results of a different configuration (config_hash "
+            f"{ident['config_hash']}, seed {ident['seed']}; the inputs have config_hash "
+            f"{config_hash}, seed {seed}); use another --out"
+        )
+
+
+def _write_merge(out: Path, inputs: list[Path], loaded: dict, plan: dict, out_is_input: bool):
+    """The writing half of :func:`merge_results` (everything has been checked)."""
+    first = loaded[inputs[0]]
+    if not out_is_input:
+        _claim_directory(out, first.scenario, first.seed, force=False, hint="another --out")
+    manifest = Manifest(out, first.config_hash)
+    for (p, name), (d, src) in plan.items():
+        dst = out / "trials" / p / name
+        if os.path.lexists(dst):
+            continue  # the same trial, already checked
+        data = src.read_bytes()
+        entry = loaded[d].manifest.get(rel_name(d, src))
+        if entry is None or sha256_bytes(data) != entry.sha256:
+            raise ValueError(f"merge: {src} changed while merging; nothing more was copied")
+        manifest.record(rel_name(out, dst), data)
+        write_bytes(dst, data)
+    for d in inputs:
+        if d.resolve() == out.resolve() or not (d / "timings").is_dir():
+            continue
+        for log in sorted((d / "timings").glob("*.jsonl")):
+            dst = out / "timings" / log.name
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            text = log.read_text()
+            with open(dst, "a+") as f:
+                f.seek(0, 2)
+                if f.tell():  # a killed run may have left the last line unterminated
+                    f.seek(f.tell() - 1)
+                    if f.read(1) != "\n":
+                        f.write("\n")
+                f.write(text if text.endswith("\n") or not text else text + "\n")
+    manifest.compact()
 
 
 def _same_trial(a: Path, b: Path) -> bool:

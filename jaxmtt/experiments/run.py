@@ -4,9 +4,16 @@ For each policy the trial function ``simulate(key, trial)`` is jitted once (the 
 policy are static), compiled ahead of time (the compile time is reported separately) and run for
 every trial, in this process, in local worker processes or as Ray tasks
 (:mod:`jaxmtt.experiments.executor`). Each finished trial is written atomically to
-``OUT/trials/<policy>/<trial>.npz``; ``OUT/summary.json`` collects per-epoch OSPA means with 95%
+``OUT/trials/<policy>/<trial>.npz``, its SHA-256 recorded in ``OUT/manifest.jsonl`` first
+(:mod:`jaxmtt.experiments.manifest`); ``OUT/summary.json`` collects per-epoch OSPA means with 95%
 confidence half-widths, timings, the machine, the package version, the resolved configuration
 and its hash; ``OUT/timings/<policy>.jsonl`` logs compute seconds per trial.
+
+On a resume every existing trial file is checked: one that matches the manifest is kept; one
+that does not (damaged, truncated, replaced), or that is not a regular file, is moved to
+``OUT/damaged/`` and recomputed; one the manifest does not record (an older jaxmtt, a copy) is
+decoded in full and kept (and recorded) only if it has exactly the arrays, shapes and dtypes of a
+trial of this configuration.
 
 Trial ``k`` of seed ``s`` uses the key ``fold_in(PRNGKey(s), k)``: the same command always gives
 bit-identical trial files, whatever the backend, workers, batch size or sharding.
@@ -14,9 +21,12 @@ bit-identical trial files, whatever the backend, workers, batch size or sharding
 
 from __future__ import annotations
 
+import contextlib
+import math
+import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,42 +34,156 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from jaxmtt.experiments.executor import (  # noqa: F401 - result_arrays, trial_function re-exported
+    TimeLimitExceeded,
     default_workers,
     enable_compilation_cache,
+    estimate_trial_bytes,
     result_arrays,
     trial_function,
 )
+from jaxmtt.experiments.manifest import Manifest, is_regular_file, move_aside, rel_name
 from jaxmtt.experiments.stats import mean_ci95
-from jaxmtt.experiments.storage import save_npz, write_json
+from jaxmtt.experiments.storage import npz_bytes, write_bytes, write_json
+
+#: Most trials one run may ask for (trial indices are 32-bit integers in the compiled program).
+TRIALS_MAX = 1_000_000
+
+#: Largest experiment seed: keys come from 32 bits of the seed (``jax.random.PRNGKey``), so a
+#: larger seed would silently repeat a smaller one.
+SEED_MAX = 2**32 - 1
+
+#: Most local worker processes (or Ray CPUs) and trials per compiled batch.
+WORKERS_MAX = 1024
+BATCH_MAX = 4096
+
+#: Exit status of a run stopped by ``--max-hours`` (finished trials are saved).
+EXIT_TIME_LIMIT = 3
+
+#: Largest ``--max-hours`` (a year).
+MAX_HOURS_MAX = 24 * 366.0
 
 if TYPE_CHECKING:
     from jaxmtt.config import Scenario
 
 
-class Progress:
-    """A minimal text progress bar with ETA on stderr (no extra dependency)."""
+def format_duration(seconds: float) -> str:
+    """``42.0`` -> ``"42 s"``, ``390`` -> ``"6.5 min"``, ``7200`` -> ``"2.0 h"``; then days."""
+    if not math.isfinite(seconds):
+        return "?"
+    if seconds < 90:
+        return f"{seconds:.0f} s" if seconds >= 10 else f"{seconds:.1f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.1f} min"
+    if seconds < 2 * 86400:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86400:.1f} days"
 
-    def __init__(self, total: int, label: str, *, enabled: bool = True, width: int = 28):
+
+def format_bytes(n: float) -> str:
+    """``61234`` -> ``"61 kB"`` (decimal units)."""
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.3g} {unit}"
+    return f"{int(n)} B"
+
+
+class Progress:
+    """A minimal text progress bar with ETA on stderr (no extra dependency).
+
+    ``eta`` (when given) returns the estimated seconds left (:class:`Estimate`); without it the
+    ETA is the mean time per finished item so far times the items left.
+    """
+
+    def __init__(
+        self,
+        total: int,
+        label: str,
+        *,
+        enabled: bool = True,
+        width: int = 28,
+        eta: Callable[[], float] | None = None,
+    ):
         self.total, self.label, self.enabled, self.width = total, label, enabled, width
+        self.eta = eta
         self.done = 0
         self.t0 = time.perf_counter()
+        self._drawn = False
 
     def update(self, n: int = 1) -> None:
         """Advance by ``n`` finished items and redraw."""
         self.done += n
+        self.draw()
+
+    def draw(self) -> None:
+        """Redraw the bar (nothing when disabled)."""
         if not self.enabled:
             return
         elapsed = time.perf_counter() - self.t0
         frac = self.done / max(self.total, 1)
-        eta = elapsed / self.done * (self.total - self.done) if self.done else float("nan")
+        if self.eta is not None:
+            eta = self.eta()
+        else:
+            eta = elapsed / self.done * (self.total - self.done) if self.done else math.nan
         bar = "#" * int(round(frac * self.width))
         sys.stderr.write(
             f"\r{self.label} [{bar:<{self.width}}] {self.done}/{self.total} "
-            f"{elapsed:6.1f}s elapsed, ETA {eta:6.1f}s"
+            f"{format_duration(elapsed)} elapsed, ETA {format_duration(eta)}   "
         )
-        if self.done >= self.total:
+        self._drawn = self.done < self.total
+        if not self._drawn:
             sys.stderr.write("\n")
         sys.stderr.flush()
+
+    def message(self, text: str) -> None:
+        """Print a line on stderr above the bar (when enabled), then redraw the bar."""
+        if not self.enabled:
+            return
+        if self._drawn:
+            sys.stderr.write("\r\033[K" if sys.stderr.isatty() else "\n")
+        sys.stderr.write(text + "\n")
+        self._drawn = False
+        if 0 < self.done < self.total:
+            self.draw()
+        sys.stderr.flush()
+
+
+class Estimate:
+    """Time left of a run, from the measured compute time of each policy's trials.
+
+    A policy's trials are estimated at the median of its measured trial times; policies not
+    measured yet count as 0, so :meth:`left_s` is a lower bound until every policy has one
+    trial. Parallel workers divide the total.
+    """
+
+    def __init__(self, todo: dict[str, int], workers: int):
+        self.left = dict(todo)
+        self.times: dict[str, list[float]] = {p: [] for p in todo}
+        self.workers = max(1, workers)
+
+    def add(self, policy: str, seconds: Sequence[float]) -> None:
+        """Record finished trials of ``policy`` and their compute seconds."""
+        self.left[policy] -= len(seconds)
+        self.times[policy].extend(seconds)
+
+    def per_trial(self, policy: str) -> float:
+        """Median compute seconds of ``policy``'s trials so far (nan if none)."""
+        t = self.times[policy]
+        return float(np.median(t)) if t else math.nan
+
+    @property
+    def complete(self) -> bool:
+        """Whether every policy with trials left has a measured trial."""
+        return all(self.times[p] or not n for p, n in self.left.items())
+
+    def left_s(self) -> float:
+        """Estimated seconds left (a lower bound until :attr:`complete`)."""
+        total = sum(n * self.per_trial(p) for p, n in self.left.items() if n > 0 and self.times[p])
+        lanes = min(self.workers, max(1, sum(self.left.values())))
+        return total / lanes
+
+    def eta(self) -> float:
+        """Seconds left, or nan while some policy is unmeasured."""
+        return self.left_s() if self.complete else math.nan
 
 
 @dataclass
@@ -106,20 +230,137 @@ def shard_trials(trials: int, shard: tuple[int, int] | None) -> list[int]:
     return list(range(k - 1, trials, n))
 
 
-def _load_finished(path: Path | None) -> np.ndarray | None:
-    """The fleet OSPA of a finished trial file, or None if there is none (or it is unreadable).
+def check_run_options(
+    *,
+    trials: int,
+    seed: int,
+    workers: int = 1,
+    batch: int = 1,
+    max_hours: float | None = None,
+) -> None:
+    """Validate the numeric options of a run (before anything is compiled).
 
-    Files are written atomically (temporary name, then rename), so a file under its final name
-    is complete; an unreadable one (e.g. a disk error) is recomputed rather than trusted.
+    Raises:
+        ValueError: An option is not an integer (a number for ``max_hours``) in its range; the
+            message names the option and the range.
     """
-    from jaxmtt.experiments.results import read_npz
 
-    if path is None or not path.exists():
+    def integer(name: str, v: Any, lo: int, hi: int, why: str = "") -> None:
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or not lo <= v <= hi:
+            raise ValueError(f"{name} {v!r}: allowed an integer in [{lo}, {hi}]{why}")
+
+    integer("--trials", trials, 1, TRIALS_MAX)
+    integer(
+        "--seed",
+        seed,
+        0,
+        SEED_MAX,
+        " (trial keys come from 32 bits of the seed: a larger seed would repeat a smaller one)",
+    )
+    integer("--workers", workers, 1, WORKERS_MAX)
+    integer("--batch", batch, 1, BATCH_MAX)
+    if max_hours is not None:
+        ok = isinstance(max_hours, int | float) and not isinstance(max_hours, bool)
+        if not ok or not math.isfinite(max_hours) or not 0 < max_hours <= MAX_HOURS_MAX:
+            raise ValueError(
+                f"--max-hours {max_hours!r}: allowed a number in (0, {MAX_HOURS_MAX:g}]"
+            )
+
+
+class _Finished:
+    """Checks the trial files already in an output directory (resume) and writes new ones."""
+
+    def __init__(self, out: Path, scenario: Scenario, seed: int, warn: Callable[[str], None]):
+        self.out, self.scenario, self.seed, self.warn = out, scenario, seed, warn
+        self.manifest = Manifest(out, scenario.config_hash())
+        self.moved: list[Path] = []
+
+    def path(self, policy: str, k: int) -> Path:
+        return self.out / "trials" / policy / f"{k:05d}.npz"
+
+    def clean_temporaries(self) -> None:
+        """Remove our own partial writes; move anything else at a temporary name aside.
+
+        Temporary names are ``.<name>.<random>.tmp`` (:func:`storage.write_bytes`); a regular
+        file there is a write a kill interrupted, anything else (a folder, a link) is not ours.
+        """
+        folders = [self.out]
+        tdir = self.out / "trials"
+        if tdir.is_dir():
+            folders += [p for p in tdir.iterdir() if p.is_dir() and not p.is_symlink()]
+        for folder in folders:
+            for entry in folder.iterdir():
+                if not (entry.name.startswith(".") and entry.name.endswith(".tmp")):
+                    continue
+                if is_regular_file(entry):
+                    entry.unlink()
+                else:
+                    dest = move_aside(self.out, entry)
+                    self.moved.append(dest)
+                    self.warn(f"{entry}: not a file, at a temporary name; moved to {dest}")
+
+    def load(self, policy: str, k: int) -> np.ndarray | None:
+        """The fleet OSPA of trial ``k`` if its file can be trusted, else None (recompute it).
+
+        A file that cannot be trusted is moved to ``OUT/damaged/`` (with a warning naming it).
+        """
+        from jaxmtt.experiments.results import check_trial_file, read_npz
+
+        path = self.path(policy, k)
+        if not os.path.lexists(path):
+            return None
+        why, data = check_trial_file(self.out, self.manifest, path)
+        epochs = self.scenario.sim.epochs
+        if why is None:  # the bytes we wrote: trusted without decoding the rest
+            try:
+                row = read_npz(path, ("ospa_fleet",), data=data)["ospa_fleet"]
+            except ValueError as exc:
+                row, why = None, str(exc).removeprefix(f"{path}: ")
+            if row is not None and row.shape == (epochs,):
+                return row
+            why = why or f"ospa_fleet has shape {list(row.shape)}, expected [{epochs}]"
+        elif data is not None and why.startswith("not recorded"):
+            why = self._adopt(policy, path, data)
+            if why is None:
+                return read_npz(path, ("ospa_fleet",), data=data)["ospa_fleet"]
+        dest = move_aside(self.out, path)
+        self.moved.append(dest)
+        self.warn(f"{path}: {why}; moved to {dest}, recomputing the trial")
         return None
-    try:
-        return read_npz(path, ("ospa_fleet",))["ospa_fleet"]
-    except ValueError:
+
+    def _adopt(self, policy: str, path: Path, data: bytes) -> str | None:
+        """Check an unrecorded file in full; record it if it is a trial of this configuration."""
+        from jaxmtt.experiments.executor import layout_problem, trial_layout
+        from jaxmtt.experiments.results import read_npz
+
+        try:
+            arrays = read_npz(path, data=data)
+        except ValueError as exc:
+            return f"not recorded in the manifest, and {str(exc).removeprefix(f'{path}: ')}"
+        problem = layout_problem(arrays, trial_layout(self.scenario, policy, self.seed))
+        if problem is not None:
+            return f"not recorded in the manifest, and {problem}"
+        self.manifest.record(rel_name(self.out, path), data)
+        self.warn(
+            f"{path}: not recorded in the manifest; every array decodes and has this "
+            "configuration's names, shapes and dtypes, so it is kept and recorded"
+        )
         return None
+
+    def save(self, policy: str, k: int, arrays: dict[str, np.ndarray]) -> int:
+        """Write a trial file: its manifest line first, then the file (atomically).
+
+        Returns:
+            The file's size in bytes.
+        """
+        path = self.path(policy, k)
+        data = npz_bytes(arrays)
+        if os.path.lexists(path) and not is_regular_file(path):
+            dest = move_aside(self.out, path)
+            self.warn(f"{path}: not a file; moved to {dest}")
+        self.manifest.record(rel_name(self.out, path), data)
+        write_bytes(path, data)
+        return len(data)
 
 
 def machine_info() -> dict[str, Any]:
@@ -199,12 +440,17 @@ def _log_timing(out: Path, policy: str, entry: dict[str, Any]) -> None:
 
     Timings stay out of the trial files, whose bytes depend on the configuration only.
     """
-    import json
+    from jaxmtt.experiments.storage import dumps_json
 
     path = out / "timings" / f"{policy}.jsonl"
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as f:
-        f.write(json.dumps(entry, sort_keys=True) + "\n")
+    with open(path, "a+b") as f:
+        f.seek(0, os.SEEK_END)
+        if f.tell():  # a killed run may have left the last line unterminated
+            f.seek(-1, os.SEEK_END)
+            if f.read(1) != b"\n":
+                f.write(b"\n")
+        f.write((dumps_json(entry, sort_keys=True) + "\n").encode())
 
 
 def run_experiment(
@@ -221,26 +467,32 @@ def run_experiment(
     backend: str = "local",
     ray_address: str | None = None,
     shard: tuple[int, int] | None = None,
+    max_hours: float | None = None,
 ) -> dict[str, Any]:
     """Run ``trials`` trials of every policy; write the trial files and ``summary.json``.
 
-    With an output directory, the run resumes: trials whose files exist are loaded, not
-    recomputed. The directory records the configuration hash (``config.json``); a different
-    configuration (scenario or seed) is refused unless ``force`` (then old trials are removed).
+    With an output directory, the run resumes: trials whose files exist and pass the checks are
+    loaded, not recomputed (see the module doc); the others are computed. The directory records
+    the configuration hash (``config.json``); a different configuration (scenario or seed) is
+    refused unless ``force`` (then old trials are removed).
 
     Args:
         scenario: The scenario.
         policies: Policy names.
-        trials: Number of trials (indices ``0 .. trials-1``, or the shard's slice of them).
-        seed: Experiment seed; trial ``k`` uses ``trial_key(seed, k)``.
+        trials: Number of trials (indices ``0 .. trials-1``, or the shard's slice of them), in
+            ``[1, TRIALS_MAX]``.
+        seed: Experiment seed in ``[0, 2^32 - 1]``; trial ``k`` uses ``trial_key(seed, k)``.
         out: Output directory, or None to keep results in memory only.
-        progress: Draw a progress bar on stderr.
+        progress: Draw a progress bar on stderr, with the run's size first and time estimates
+            once a trial of each policy has run.
         force: Replace results of another configuration in ``out``.
         batch: Trials per compiled (``vmap``-ed) call.
         workers: Local worker processes (``local``) or CPUs of a local Ray instance.
         backend: ``"local"`` or ``"ray"``.
         ray_address: Ray cluster address (``ray`` backend).
         shard: ``(k, n)``: run only the k-th of n disjoint slices of the trials.
+        max_hours: Stop (raising :class:`TimeLimitExceeded`, finished trials saved) as soon as
+            the run is estimated to take longer than this many hours in all, or has.
 
     Returns:
         The summary document (also written to ``out/summary.json``).
@@ -248,10 +500,7 @@ def run_experiment(
     from jaxmtt.experiments.executor import BACKENDS, Chunk, check_batch, execute
     from jaxmtt.experiments.results import read_timings
 
-    if trials < 1:
-        raise ValueError(f"--trials must be >= 1, got {trials}")
-    if workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {workers}")
+    check_run_options(trials=trials, seed=seed, workers=workers, batch=batch, max_hours=max_hours)
     if backend not in BACKENDS:
         raise ValueError(f"--backend {backend!r}: choose one of {list(BACKENDS)}")
     check_batch(batch)
@@ -261,14 +510,18 @@ def run_experiment(
             f"--shard {shard[0]}/{shard[1]} of {trials} trials holds no trial (shard k takes "
             f"trials k-1, k-1+n, ...): use at most {trials} shards"
         )
+    t0 = time.perf_counter()
+    bar = Progress(len(ids) * len(policies), "trials", enabled=progress)
+    finished = None
     if out is not None:
         _claim_directory(out, scenario, seed, force=force)
-    t0 = time.perf_counter()
+        finished = _Finished(out, scenario, seed, warn=_warn)
+        finished.clean_temporaries()
     logged = read_timings(out) if out is not None else {}
     runs: dict[str, PolicyRun] = {}
     scores: dict[str, dict[int, np.ndarray]] = {}
     chunks = []
-    bar = Progress(len(ids) * len(policies), "trials", enabled=progress)
+    todo_n: dict[str, int] = {}
     for p in policies:
         scores[p] = {}
         old = logged.get(p, {})
@@ -281,14 +534,19 @@ def run_experiment(
         )
         todo = []
         for k in ids:
-            done = _load_finished(None if out is None else out / "trials" / p / f"{k:05d}.npz")
+            done = None if finished is None else finished.load(p, k)
             if done is None:
                 todo.append(k)
             else:  # resume: a finished trial is never recomputed
                 scores[p][k] = done
                 runs[p].resumed += 1
-                bar.update()
+        todo_n[p] = len(todo)
         chunks += [Chunk(p, tuple(todo[i : i + batch])) for i in range(0, len(todo), batch)]
+    estimate = Estimate(todo_n, workers)
+    bar.eta = estimate.eta
+    bar.message(run_size_line(scenario, policies, len(ids), sum(todo_n.values()), workers))
+    bar.update(sum(runs[p].resumed for p in policies))
+    limit_s = None if max_hours is None else max_hours * 3600.0
     fresh_compile: dict[str, float] = {}
     results = execute(
         scenario,
@@ -298,20 +556,43 @@ def run_experiment(
         workers=workers,
         backend=backend,
         ray_address=ray_address,
+        deadline=None if limit_s is None else t0 + limit_s,
     )
-    for res in results:
-        p = res.chunk.policy
-        if res.compile_s:
-            fresh_compile[p] = max(fresh_compile.get(p, 0.0), res.compile_s)
-            if out is not None:
-                _log_timing(out, p, {"compile_s": res.compile_s, "pid": res.pid})
-        for k, arrays, dt in zip(res.chunk.trials, res.arrays, res.trial_s, strict=True):
-            if out is not None:
-                save_npz(out / "trials" / p / f"{k:05d}.npz", arrays)
-                _log_timing(out, p, {"trial": k, "seconds": dt, "batch": batch, "pid": res.pid})
-            scores[p][k] = arrays["ospa_fleet"]
-            runs[p].trial_s[k] = dt
-        bar.update(len(res.chunk.trials))
+    try:
+        for res in results:
+            p = res.chunk.policy
+            if res.compile_s:
+                fresh_compile[p] = max(fresh_compile.get(p, 0.0), res.compile_s)
+                if out is not None:
+                    _log_timing(out, p, {"compile_s": res.compile_s, "pid": res.pid})
+            first = not estimate.times[p]
+            size = 0
+            for k, arrays, dt in zip(res.chunk.trials, res.arrays, res.trial_s, strict=True):
+                if finished is not None:
+                    size = finished.save(p, k, arrays)
+                    _log_timing(out, p, {"trial": k, "seconds": dt, "batch": batch, "pid": res.pid})
+                scores[p][k] = arrays["ospa_fleet"]
+                runs[p].trial_s[k] = dt
+            estimate.add(p, res.trial_s)
+            if first:
+                bar.message(_first_trial_line(p, res, size, estimate, todo_n[p]))
+                if estimate.complete and len(policies) > 1:
+                    left = estimate.left_s()
+                    bar.message(f"estimated time left: {format_duration(left)}")
+            bar.update(len(res.chunk.trials))
+            if limit_s is not None:
+                elapsed = time.perf_counter() - t0
+                projected = elapsed + estimate.left_s()
+                if elapsed > limit_s or projected > limit_s:
+                    raise TimeLimitExceeded(_time_limit_message(max_hours, elapsed, projected))
+    except BaseException:
+        results.close()  # stops the workers at once
+        if finished is not None:
+            with contextlib.suppress(OSError):  # the error in flight is the one to report
+                finished.manifest.compact()
+        raise
+    if finished is not None:
+        finished.manifest.compact()
     for p, c in fresh_compile.items():
         runs[p].compile_s = c
     for p in policies:
@@ -335,31 +616,95 @@ def run_experiment(
     return summary
 
 
+def _warn(text: str) -> None:
+    sys.stderr.write(f"warning: {text}\n")
+    sys.stderr.flush()
+
+
+def run_size_line(
+    scenario: Scenario, policies: Sequence[str], n_trials: int, n_todo: int, workers: int
+) -> str:
+    """The line printed before a run: its size, what is left to compute, the memory per trial."""
+    sim = scenario.sim
+    total = n_trials * len(policies)
+    done = total - n_todo
+    per = estimate_trial_bytes(scenario)
+    left = f"{n_todo} to compute" + (f", {done} finished" if done else "")
+    return (
+        f"run: {len(policies)} {'policy' if len(policies) == 1 else 'policies'} x {n_trials} "
+        f"trials x {sim.epochs} epochs of {sim.steps_per_epoch} sensing steps = {total} trials "
+        f"({left}); {scenario.n_agents} agents, {scenario.num_targets} targets, "
+        f"{scenario.tracker.max_tracks} track slots; about {format_bytes(per)} per trial, "
+        f"{format_bytes(per * n_todo)} to write at most; {workers} "
+        f"{'worker' if workers == 1 else 'workers'}"
+    )
+
+
+def _first_trial_line(policy: str, res, size: int, estimate: Estimate, todo: int) -> str:
+    per = estimate.per_trial(policy)
+    left = estimate.left.get(policy, 0)
+    lanes = min(estimate.workers, max(1, left))
+    parts = [f"{policy}: first trial {format_duration(per)}"]
+    if res.compile_s:
+        parts[0] += f" (+ compile {format_duration(res.compile_s)})"
+    if size:
+        parts.append(f"{format_bytes(size)} per file")
+    if left:
+        parts.append(f"{left} more of {todo} in about {format_duration(left * per / lanes)}")
+    return ", ".join(parts)
+
+
+def _time_limit_message(max_hours: float, elapsed: float, projected: float) -> str:
+    if elapsed > max_hours * 3600:
+        what = f"the run has taken {format_duration(elapsed)}"
+    else:
+        what = (
+            f"the run would take about {format_duration(projected)} in all (estimated from the "
+            f"trials so far; {format_duration(elapsed)} elapsed)"
+        )
+    return (
+        f"--max-hours {max_hours:g}: {what}, more than {format_duration(max_hours * 3600)}; "
+        "stopped. Finished trials are saved: rerun the same command with a larger --max-hours "
+        "(or more --workers) to go on"
+    )
+
+
 def _claim_directory(
     out: Path, scenario: Scenario, seed: int, *, force: bool, hint: str = "--force"
 ) -> None:
     """Record (or check) the configuration an output directory belongs to.
 
-    Refused (``ValueError``) when ``out`` holds results of another configuration or seed, or
-    trial files without a ``config.json`` (of unknown configuration), unless ``force``: then
-    everything a run wrote there (trials, timings, summary, report) is removed first.
+    Refused (``ValueError``) when ``out`` holds results of another configuration or seed, an
+    unreadable ``config.json``, or trial files without a ``config.json`` (of unknown
+    configuration), unless ``force``: then everything a run wrote there (trials, manifest,
+    damaged files, timings, summary, report) is removed first.
     """
-    import json
     import shutil
+
+    from jaxmtt.experiments.manifest import DAMAGED_DIR, MANIFEST_NAME
+    from jaxmtt.experiments.results import identity_problem
 
     ident = {"config_hash": scenario.config_hash(), "seed": seed}
     path = out / "config.json"
-    if out.exists() and not out.is_dir():
+    if os.path.lexists(out) and not out.is_dir():
         raise ValueError(f"--out {out}: exists and is not a directory")
     conflict = None
-    if path.exists():
-        try:
+    if os.path.lexists(path):
+        problem = identity_problem(path)
+        if problem is not None:
+            conflict = f"a config.json that {problem}"
+        else:
+            import json
+
             old = json.loads(path.read_text())
-            old_ident = {"config_hash": old.get("config_hash"), "seed": old.get("seed")}
-        except (OSError, ValueError, AttributeError):
-            old_ident = None
-        if old_ident != ident:
-            conflict = f"results of a different configuration ({old_ident}, now {ident})"
+            old_ident = {"config_hash": old["config_hash"], "seed": old["seed"]}
+            if old_ident != ident:
+                changed = [k for k in ident if old_ident[k] != ident[k]]
+                conflict = (
+                    f"results of a different configuration ({' and '.join(changed)} differ: "
+                    f"there config_hash {old_ident['config_hash']}, seed {old_ident['seed']}; "
+                    f"now config_hash {ident['config_hash']}, seed {ident['seed']})"
+                )
     elif (out / "trials").exists():
         conflict = "trial files but no config.json (their configuration is unknown)"
     if conflict is not None:
@@ -368,11 +713,15 @@ def _claim_directory(
                 f"--out {out}: the directory holds {conflict}; use another directory or "
                 f"{hint} to replace them"
             )
-        for sub in ("trials", "timings"):
-            if (out / sub).exists():
-                shutil.rmtree(out / sub)
-        for name in ("summary.json", "report.md"):
-            (out / name).unlink(missing_ok=True)
+        for sub in ("trials", "timings", DAMAGED_DIR):
+            if os.path.lexists(out / sub):
+                if (out / sub).is_dir() and not (out / sub).is_symlink():
+                    shutil.rmtree(out / sub)
+                else:
+                    (out / sub).unlink()
+        for name in ("summary.json", "report.md", MANIFEST_NAME, "config.json"):
+            if os.path.lexists(out / name) and not (out / name).is_dir():
+                (out / name).unlink()
     write_json(path, {**ident, "config": scenario.to_dict(resolved=True)})
 
 
@@ -392,17 +741,24 @@ def run_command(args) -> int:
     """Handler of ``jaxmtt run``."""
     import dataclasses
 
+    from jaxmtt.config import ConfigError
     from jaxmtt.world.scenario_io import load_scenario
 
     scenario = load_scenario(args.scenario)
     if args.epochs is not None:
-        if args.epochs < 1:
-            raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
-        scenario = dataclasses.replace(
-            scenario, sim=dataclasses.replace(scenario.sim, epochs=args.epochs)
-        )
-    if args.trials < 1:
-        raise ValueError(f"--trials must be >= 1, got {args.trials}")
+        try:
+            scenario = dataclasses.replace(
+                scenario, sim=dataclasses.replace(scenario.sim, epochs=args.epochs)
+            )
+        except ConfigError as exc:
+            raise ValueError(f"--epochs {args.epochs}: {exc}") from None
+    check_run_options(
+        trials=args.trials,
+        seed=args.seed,
+        workers=1 if args.workers is None else args.workers,
+        batch=args.batch,
+        max_hours=args.max_hours,
+    )
     policies = _parse_policies(args.policy)
     shard = parse_shard(args.shard)
     workers = args.workers
@@ -434,7 +790,11 @@ def run_command(args) -> int:
             backend=args.backend,
             ray_address=args.ray_address,
             shard=shard,
+            max_hours=args.max_hours,
         )
+    except TimeLimitExceeded as exc:
+        print(f"\nstopped: {exc}", file=sys.stderr)
+        return EXIT_TIME_LIMIT
     except KeyboardInterrupt:
         where = f"rerun the same command to resume from {out}" if out else "nothing was saved"
         print(f"\ninterrupted: finished trials are saved; {where}", file=sys.stderr)
@@ -442,9 +802,11 @@ def run_command(args) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     for name, p in summary["policies"].items():
+        med = p["trial_s_median"]
+        per = "no trial timed" if med is None or math.isnan(med) else f"{med:.2f} s per trial"
         print(
             f"{name:>14}: {p['trials']} trials, mean OSPA {p['ospa_overall_mean']:.2f} m, "
-            f"compile {p['compile_s']:.1f} s, {p['trial_s_median']:.2f} s per trial"
+            f"compile {p['compile_s']:.1f} s, {per}"
         )
     if out is not None:
         print(f"wrote {out / 'summary.json'} and {out / 'trials'}/")
@@ -462,8 +824,11 @@ def add_run_parser(subparsers) -> None:
         "Rerunning into the same OUT resumes: finished trials are kept, not recomputed, even "
         "after a kill; a different configuration into the same OUT is refused (see --force). "
         "Trial k of seed s always gives the same file, whatever --workers, --batch, --shard or "
-        "--backend. Example (the paper's experiment): jaxmtt run --policy "
-        "base,greedy,agent-by-agent,all-at-once --trials 50 --out runs/paper",
+        "--backend. Every trial file's SHA-256 is recorded in OUT/manifest.jsonl; on a resume a "
+        "file that does not match (or is not a regular file) is moved to OUT/damaged/ and "
+        "recomputed. Before computing, one line gives the run's size; after the first trial of "
+        "each policy, an estimate of the time left. Example (the paper's experiment): jaxmtt run "
+        "--policy base,greedy,agent-by-agent,all-at-once --trials 50 --out runs/paper",
     )
     p.add_argument(
         "--scenario",
@@ -475,11 +840,36 @@ def add_run_parser(subparsers) -> None:
         default="base",
         help="policy, or comma-separated policies, to run (default: base)",
     )
-    p.add_argument("--trials", type=int, default=10, help="number of trials (default: 10)")
-    p.add_argument("--seed", type=int, default=0, help="experiment seed (default: 0)")
-    p.add_argument("--epochs", type=int, default=None, help="override the scenario's epochs")
+    p.add_argument(
+        "--trials",
+        type=int,
+        default=10,
+        help=f"number of trials, in [1, {TRIALS_MAX}] (default: 10)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help=f"experiment seed, in [0, {SEED_MAX}] (default: 0)",
+    )
+    p.add_argument(
+        "--epochs", type=int, default=None, help="override the scenario's epochs (sim.epochs)"
+    )
+    p.add_argument(
+        "--max-hours",
+        type=float,
+        default=None,
+        metavar="H",
+        help="stop, with exit status 3 and the finished trials saved, as soon as the run is "
+        "estimated (from the first trial of each policy on) to take more than H hours in all, "
+        "or has taken them; rerun the same command to go on",
+    )
     p.add_argument("--out", default=None, help="output directory (default: print only)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bar, size line or time estimates (warnings and errors still print)",
+    )
     p.add_argument(
         "--force",
         action="store_true",

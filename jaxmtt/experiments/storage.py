@@ -3,13 +3,17 @@
 * :func:`save_npz` writes a ``.npz`` archive whose bytes depend only on the arrays (fixed zip
   timestamps, sorted names), through a temporary file renamed into place, so a killed run never
   leaves a half-written result under the final name and the same trial always gives the same file.
-* :func:`write_json` does the same for JSON documents.
+* :func:`write_json` does the same for JSON documents, which are always standard JSON
+  (RFC 8259): a value that is undefined (a NaN, e.g. the confidence half-width of a single
+  trial) or infinite is written as ``null``, never as the non-standard tokens ``NaN`` or
+  ``Infinity`` that strict readers (``jq``, JavaScript, many dashboards) reject.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import tempfile
 import zipfile
@@ -34,9 +38,24 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
+        if os.path.lexists(tmp):
             os.unlink(tmp)
         raise
+    fsync_dir(path.parent)
+
+
+def fsync_dir(folder: str | os.PathLike) -> None:
+    """Flush a folder's entries (a rename into it) to disk, where the platform allows it."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
@@ -60,7 +79,30 @@ def save_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -> None:
     write_bytes(Path(path), npz_bytes(arrays))
 
 
+def json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by ``None`` (JSON ``null``), recursively.
+
+    Numpy scalars and arrays become plain Python numbers and lists; tuples become lists.
+    """
+    if isinstance(value, Mapping):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return json_safe(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def dumps_json(doc: Any, **kwargs: Any) -> str:
+    """Standard JSON text of ``doc`` (non-finite floats as ``null``; see :func:`json_safe`)."""
+    return json.dumps(json_safe(doc), allow_nan=False, **kwargs)
+
+
 def write_json(path: str | os.PathLike, doc: Any) -> None:
-    """Atomically write a JSON document (sorted keys, 2-space indent)."""
-    text = json.dumps(doc, indent=2, sort_keys=True, allow_nan=True) + "\n"
+    """Atomically write a standard JSON document (sorted keys, 2-space indent, ``null`` for NaN)."""
+    text = dumps_json(doc, indent=2, sort_keys=True) + "\n"
     write_bytes(Path(path), text.encode())

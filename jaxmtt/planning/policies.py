@@ -188,8 +188,13 @@ def make_policy(name: str, scenario: Scenario) -> Policy:
     """The decision function called ``name`` for ``scenario``.
 
     Raises:
-        ValueError: For an unknown name (the message lists the known ones).
+        ValueError: For an unknown name (the message lists the known ones), or a planner
+            setting that cannot be used yet (:func:`jaxmtt.config.check_fidelity_usable`).
     """
+    from jaxmtt.config import check_fidelity_usable
+
     if name not in _POLICIES:
         raise ValueError(f"policy = {name!r} is not known: choose from {list(POLICY_NAMES)}")
+    if name != "base":
+        check_fidelity_usable(scenario.planner)
     return _POLICIES[name](scenario)

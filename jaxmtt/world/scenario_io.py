@@ -23,7 +23,9 @@ import dataclasses
 import difflib
 import math
 import os
+import re
 import tomllib
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -36,10 +38,12 @@ from jaxmtt.config import (
     RouteConfig,
     Scenario,
     ScenarioError,
+    ScenarioWarning,
     SensorConfig,
     SimConfig,
     TrackerConfig,
     TruthConfig,
+    check_fidelity_usable,
     format_key_path,
     show_value,
 )
@@ -413,6 +417,7 @@ def scenario_from_dict(
     *,
     source: str = "<dict>",
     base_dir: str | os.PathLike | None = None,
+    warn_ignored: bool = False,
 ) -> Scenario:
     """Build and validate a :class:`~jaxmtt.config.Scenario` from a TOML-shaped dictionary.
 
@@ -425,6 +430,8 @@ def scenario_from_dict(
         source: How error messages name the source (a file name).
         base_dir: Folder against which a relative ``truth.replay_file`` is resolved (the
             scenario file's folder); ``None`` leaves it relative to the working directory.
+        warn_ignored: Warn (:class:`~jaxmtt.config.ScenarioWarning`) about keys the dictionary
+            writes that the scenario's choices ignore (:func:`ignored_settings`); on for files.
 
     Returns:
         The validated scenario.
@@ -484,6 +491,14 @@ def scenario_from_dict(
     if "routes" in truth_vals:
         truth_vals["routes"] = tuple(routes)
     rf = truth_vals.get("replay_file")
+    kind = truth_vals.get("kind", "route")
+    if rf is not None and kind in ("route", "levy"):
+        note = truth_node.key_notes.get("replay_file", "")
+        raise ctx.error(
+            f"truth.replay_file{note} = {show_value(rf)} is only read by truth.kind = "
+            f'"replay" (kind is {show_value(kind)}, which would ignore it): set kind = "replay" '
+            "or remove replay_file"
+        )
     if rf is not None and base_dir is not None and not os.path.isabs(rf):
         if truth_node.key_notes.get("replay_file") == "":
             truth_vals["replay_file"] = os.path.normpath(os.path.join(os.fspath(base_dir), rf))
@@ -508,16 +523,109 @@ def scenario_from_dict(
         vals, node, _ = _merge(key, data.get(key), base_d.get(key), base_note, {})
         root.children[key] = node
         sections[key] = _build(ctx, node, cls, vals)
+    try:
+        check_fidelity_usable(sections["planner"])
+    except ConfigError as exc:
+        keypath, note = root.children["planner"].locate(exc.path)
+        raise ctx.error(f"{keypath}{note}{exc.detail}") from None
 
     kw: dict[str, Any] = {"name": top["name"]}
     if "target_sigma_a" in top:
         kw["target_sigma_a"] = top["target_sigma_a"]
-    return _build(
+    scenario = _build(
         ctx,
         root,
         Scenario,
         {**kw, "map": map_cfg, "agents": tuple(agents), "truth": truth, **sections},
     )
+    if warn_ignored:
+        for msg in ignored_settings(scenario, data):
+            warnings.warn(ScenarioWarning(f"{source}: {msg}"), stacklevel=2)
+    return scenario
+
+
+#: Per ``truth.kind``, the ``[truth]`` keys that kind does not read (``replay_file`` outside
+#: ``"replay"`` is an error instead, raised by :class:`~jaxmtt.config.TruthConfig`).
+_TRUTH_IGNORES = {
+    "route": (),
+    "levy": ("bend",),
+    "replay": (
+        "speed_range",
+        "levy_exponent",
+        "levy_min_step",
+        "levy_max_step",
+        "bend",
+        "truth_seed",
+        "per_trial",
+        "routes",
+        "add_routes",
+    ),
+}
+
+
+def ignored_settings(scenario: Scenario, written: Mapping[str, Any]) -> list[str]:
+    """Settings a file writes that the scenario's choices make ineffective (for warnings).
+
+    Only keys the file itself writes with a value other than the default count (a base's
+    values, defaults and a complete file from ``jaxmtt scenario show`` stay quiet):
+
+    * ``[truth]``: ``bend`` with ``kind = "levy"`` (free flights have uniform headings);
+      ``routes``/``add_routes`` with ``kind = "levy"`` when ``n_targets`` is also given (the
+      routes only count targets); with ``kind = "replay"`` everything but ``kind``,
+      ``n_targets``, ``replay_file`` and ``replay_sha256``;
+    * ``[tracker]``: ``lbp_iterations`` with ``association = "exact"``.
+
+    Args:
+        scenario: The loaded scenario.
+        written: The file's (checked) table, as parsed.
+
+    Returns:
+        One message per rule that applies, naming the keys and saying why.
+    """
+    defaults = {f.name: f.default for f in dataclasses.fields(TruthConfig)}
+    kind = scenario.truth.kind
+    truth = written.get("truth") or {}
+
+    def changed(key: str) -> bool:
+        if key not in truth:
+            return False
+        if key in ("routes", "add_routes"):
+            return bool(truth[key])
+        value = truth[key]
+        default = defaults[key]
+        if isinstance(default, tuple):
+            return [float(v) for v in value] != list(default)
+        return value != default
+
+    out = []
+    keys = [k for k in _TRUTH_IGNORES.get(kind, ()) if changed(k)]
+    if kind == "levy" and truth.get("n_targets") is not None:
+        keys += [k for k in ("routes", "add_routes") if changed(k)]
+    if keys:
+        names = ", ".join(f"truth.{k}" for k in keys)
+        verb = "is" if len(keys) == 1 else "are"
+        why = {
+            "levy": "free Levy flights have uniform headings and, with n_targets given, routes "
+            "only count targets",
+            "replay": "replayed positions come from replay_file alone",
+        }[kind]
+        out.append(
+            f'{names} {verb} ignored with truth.kind = "{kind}" ({why}); remove '
+            f"{'it' if len(keys) == 1 else 'them'}, or choose the kind that reads "
+            f"{'it' if len(keys) == 1 else 'them'} (docs/scenario.md, Truth kinds)"
+        )
+    tracker = written.get("tracker") or {}
+    default_lbp = TrackerConfig.__dataclass_fields__["lbp_iterations"].default
+    if (
+        tracker.get("lbp_iterations", default_lbp) != default_lbp
+        and scenario.tracker.association != "lbp"
+    ):
+        out.append(
+            "tracker.lbp_iterations is ignored with tracker.association = "
+            f'"{scenario.tracker.association}" (it is read by "lbp" only); remove it, or set '
+            'association = "lbp"'
+        )
+    return out
 
 
 def read_scenario_file(path: str | os.PathLike) -> Scenario:
@@ -532,12 +640,55 @@ def read_scenario_file(path: str | os.PathLike) -> Scenario:
         with open(name, "rb") as fh:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{name}: invalid TOML: {exc}") from None
+        raise ScenarioError(f"{name}: invalid TOML: {_toml_message(name, exc)}") from None
     except UnicodeDecodeError as exc:
         raise ScenarioError(f"{name}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except OSError as exc:
         raise ScenarioError(f"{name}: cannot read the file: {exc.strerror or exc}") from None
-    return scenario_from_dict(data, source=name, base_dir=os.path.dirname(os.path.abspath(name)))
+    return scenario_from_dict(
+        data,
+        source=name,
+        base_dir=os.path.dirname(os.path.abspath(name)),
+        warn_ignored=True,
+    )
+
+
+_AT_LINE = re.compile(r"\(at line (\d+), column (\d+)\)")
+
+
+def _toml_message(name: str, exc: tomllib.TOMLDecodeError) -> str:
+    """``tomllib``'s message, with the key named when a key or table is defined twice.
+
+    ``tomllib`` says "Cannot overwrite a value" or "Cannot declare ('sim',) twice" without the
+    key; this reads the offending line and names it (TOML allows each key once per table).
+    """
+    text = str(exc)
+    m = _AT_LINE.search(text)
+    if not m or not ("overwrite" in text or "twice" in text or "mutate" in text):
+        return text
+    try:
+        with open(name, encoding="utf-8", errors="replace") as fh:
+            lines = fh.read().splitlines()
+        line = lines[int(m.group(1)) - 1]
+    except (OSError, IndexError):
+        return text
+    head = line.split("#", 1)[0].strip()
+    if head.startswith("["):
+        table = head.strip("[] \t")
+        what = (
+            f"table [{table}] is defined twice"
+            if not head.startswith("[[")
+            else (f"[[{table}]] conflicts with an earlier table or key of that name")
+        )
+    elif "=" in head:
+        key = head.split("=", 1)[0].strip()
+        what = f"key '{key}' is defined twice in its table"
+    else:
+        return text
+    return (
+        f"{what} (at line {m.group(1)}, column {m.group(2)}); each key may be written once per "
+        "table: remove or merge the repeated one"
+    )
 
 
 def load_scenario(path_or_name: str | os.PathLike) -> Scenario:
