@@ -163,14 +163,15 @@ def check_number(
     Booleans are not numbers here. Returns ``value`` unchanged.
     """
     kind = "an integer" if integer else "a number"
-    ok_type = isinstance(value, int) if integer else isinstance(value, int | float)
-    if isinstance(value, bool) or not ok_type or not math.isfinite(value):
-        raise ConfigError(owner, name, f" must be {kind}, got {show_value(value)}")
     lo_s = "-inf" if lo is None else repr(lo)
     hi_s = "inf" if hi is None else repr(hi)
     left = "(" if lo_open or lo is None else "["
     right = ")" if hi_open or hi is None else "]"
     interval = f"{left}{lo_s}, {hi_s}{right}"
+    ok_type = isinstance(value, int) if integer else isinstance(value, int | float)
+    if isinstance(value, bool) or not ok_type or not math.isfinite(value):
+        where = f" in {interval}" if lo is not None or hi is not None else ""
+        raise ConfigError(owner, name, f" must be {kind}{where}, got {show_value(value)}")
     bad_lo = lo is not None and (value <= lo if lo_open else value < lo)
     bad_hi = hi is not None and (value >= hi if hi_open else value > hi)
     if bad_lo or bad_hi:
@@ -228,7 +229,12 @@ def check_covariance(
         )
     a = np.array(rows)
     if not np.allclose(a, a.T, rtol=1e-9, atol=1e-12):
-        raise ConfigError(owner, path, f" = {shown} must be symmetric")
+        raise ConfigError(
+            owner,
+            path,
+            f" = {shown} must be symmetric: allowed a symmetric positive-definite {dim}x{dim} "
+            "matrix",
+        )
     if np.min(np.linalg.eigvalsh(a)) <= 0:
         raise ConfigError(
             owner, path, f" = {shown} must be positive definite (all eigenvalues > 0)"
@@ -769,7 +775,10 @@ def _parse_replay(name: str) -> ReplayData:
         with open(name, "rb") as fh:
             raw = fh.read()
     except FileNotFoundError:
-        raise ValueError("file not found") from None
+        raise ValueError(
+            "file not found (expected a CSV file with the columns t,target,x,y; a relative path "
+            "is relative to the scenario file's folder)"
+        ) from None
     except OSError as exc:
         raise ValueError(f"cannot read the file: {exc.strerror or exc}") from None
     try:
@@ -813,14 +822,19 @@ def _parse_replay(name: str) -> ReplayData:
             raise ValueError(f"line {line_no}: t = {vals['t']!r} must be >= 0")
         rows.append((vals["t"], int(vals["target"]), vals["x"], vals["y"]))
     if not rows:
-        raise ValueError("the file has a header but no data rows")
+        raise ValueError(
+            "the file has a header but no data rows (each target needs >= 2 rows t,target,x,y)"
+        )
     t = np.array([r[0] for r in rows])
     target = np.array([r[1] for r in rows], dtype=np.int64)
     xy = np.array([(r[2], r[3]) for r in rows])
     seen = set()
     for ti, ki in zip(t.tolist(), target.tolist(), strict=True):
         if (ti, ki) in seen:
-            raise ValueError(f"duplicate row for target {ki} at t = {ti!r}")
+            raise ValueError(
+                f"duplicate row for target {ki} at t = {ti!r} (each target may have one row per "
+                "time)"
+            )
         seen.add((ti, ki))
     ids, counts = np.unique(target, return_counts=True)
     if np.any(counts < 2):

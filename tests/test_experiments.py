@@ -235,6 +235,7 @@ def test_merge_checks_everything_before_writing_and_force_clears(
 ):
     import numpy as np
 
+    from jaxmtt.experiments.manifest import Manifest
     from jaxmtt.experiments.storage import save_npz
 
     monkeypatch.setenv("JAXMTT_CACHE_DIR", str(cache_dir))
@@ -251,9 +252,13 @@ def test_merge_checks_everything_before_writing_and_force_clears(
         arrays = {k: np.array(z[k]) for k in z.files}
     arrays["ospa_fleet"][0] += 1.0
     save_npz(y / "trials" / "base" / "00001.npz", arrays)
+    ident = json.loads((y / "config.json").read_text())
+    Manifest(y, ident["config_hash"]).record(  # a valid file of y, only a different trial
+        "trials/base/00001.npz", (y / "trials" / "base" / "00001.npz").read_bytes()
+    )
     capsys.readouterr()
     assert main(["merge", str(x), str(y), "--out", str(tmp_path / "m")]) == 2
-    assert "differs" in capsys.readouterr().err
+    assert "trial 1 of 'base' differs between" in capsys.readouterr().err
     assert not (tmp_path / "m").exists()
     # a damaged compressed payload is an error for report, and recomputed by run
     path = x / "trials" / "base" / "00000.npz"
@@ -262,7 +267,7 @@ def test_merge_checks_everything_before_writing_and_force_clears(
     data[at : at + 8] = b"\xff" * 8
     path.write_bytes(bytes(data))
     assert main(["report", str(x)]) == 2
-    assert "unreadable trial file" in capsys.readouterr().err
+    assert f"{path}: SHA-256" in capsys.readouterr().err
     assert main([*RUN, "--trials", "2", "--seed", "3", "--workers", "1", "--out", str(x)]) == 0
     assert path.read_bytes() == (tmp_path / "y" / "trials" / "base" / "00000.npz").read_bytes()
     # --force into a directory of another seed removes trials, timings, summary and report

@@ -500,7 +500,11 @@ def run_experiment(
     from jaxmtt.experiments.executor import BACKENDS, Chunk, check_batch, execute
     from jaxmtt.experiments.results import read_timings
 
+    from jaxmtt.config import check_fidelity_usable
+
     check_run_options(trials=trials, seed=seed, workers=workers, batch=batch, max_hours=max_hours)
+    if any(p != "base" for p in policies):
+        check_fidelity_usable(scenario.planner)
     if backend not in BACKENDS:
         raise ValueError(f"--backend {backend!r}: choose one of {list(BACKENDS)}")
     check_batch(batch)
@@ -585,11 +589,15 @@ def run_experiment(
                 projected = elapsed + estimate.left_s()
                 if elapsed > limit_s or projected > limit_s:
                     raise TimeLimitExceeded(_time_limit_message(max_hours, elapsed, projected))
-    except BaseException:
+    except BaseException as exc:
         results.close()  # stops the workers at once
         if finished is not None:
             with contextlib.suppress(OSError):  # the error in flight is the one to report
                 finished.manifest.compact()
+        if isinstance(exc, TimeLimitExceeded) and not str(exc).startswith("--max-hours"):
+            elapsed = time.perf_counter() - t0  # the executor's deadline, between results
+            msg = _time_limit_message(max_hours, elapsed, elapsed + estimate.left_s())
+            raise TimeLimitExceeded(msg) from None
         raise
     if finished is not None:
         finished.manifest.compact()
