@@ -636,7 +636,8 @@ class MapConfig:
                     ("polygons", i),
                     f" = {show_value(p)} has {len(pts)} vertices: a polygon needs at least 3",
                 )
-            if abs(_polygon_area(pts)) <= 1e-12:
+            collinear = all(_orient(pts[0], pts[1], q) == 0 for q in pts[2:])
+            if collinear:
                 raise ConfigError(
                     o,
                     ("polygons", i),
@@ -651,6 +652,13 @@ class MapConfig:
                     f" = {show_value(p)} is not a simple polygon: {why}; allowed: vertices in "
                     "order around the boundary, edges meeting only at the vertex two consecutive "
                     "edges share (a self-intersecting 'bow-tie' has no well-defined inside)",
+                )
+            if abs(_polygon_area(pts)) <= 1e-12:
+                raise ConfigError(
+                    o,
+                    ("polygons", i),
+                    f" = {show_value(p)} has zero area (collinear vertices): allowed polygons "
+                    "enclose a positive area",
                 )
             polys.append(pts)
         _set(self, "polygons", tuple(polys))

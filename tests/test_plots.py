@@ -232,7 +232,13 @@ def test_plot_command_rejects_a_directory_without_results(tmp_path, capsys):
     assert "DIR" in err and "not a jaxmtt results directory" in err
     (tmp_path / "empty").mkdir()
     (tmp_path / "empty" / "config.json").write_text(
-        json.dumps({"config_hash": "x", "seed": 0, "config": builtin("parking").to_dict()})
+        json.dumps(
+            {
+                "config_hash": builtin("parking").config_hash(),
+                "seed": 0,
+                "config": builtin("parking").to_dict(),
+            }
+        )
     )
     assert main(["plot", str(tmp_path / "empty")]) == 2
     assert "no finished trials" in capsys.readouterr().err

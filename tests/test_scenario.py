@@ -642,6 +642,54 @@ MALFORMED = {
         _MINI.replace("end = [10, 10]", "waypoints = [[1, 1]]\nend = [10, 10]"),
         "truth.routes[0].waypoints[0] = [1.0, 1.0] repeats the previous point",
     ),
+    "bowtie_polygon": (
+        _BASE + "[map]\nadd_polygons = [[[0, 0], [10, 10], [10, 0], [0, 10]]]\n",
+        "map.add_polygons[0] = [[0, 0], [10, 10], [10, 0], [0, 10]] is not a simple polygon: "
+        "edge 0 ([0.0, 0.0] -> [10.0, 10.0]) meets edge 2 ([10.0, 0.0] -> [0.0, 10.0]); allowed:",
+    ),
+    "polygon_spike": (
+        _BASE + "[map]\npolygons = [[[0, 0], [10, 0], [5, 0], [5, 5]]]\n",
+        "map.polygons[0] = [[0, 0], [10, 0], [5, 0], [5, 5]] is not a simple polygon: edge 0",
+    ),
+    "replay_file_with_route_kind": (
+        _BASE + '[truth]\nreplay_file = "truth.csv"\n',
+        'truth.replay_file = "truth.csv" is only read by truth.kind = "replay" (kind is "route"',
+    ),
+    "dt_overflows": (_BASE + "[sim]\ndt = 1e308\n", "sim.dt = 1e+308 is out of range: allowed (0.0"),
+    "steps_times_epochs_overflow": (
+        _BASE + "[sim]\nsteps_per_epoch = 10000\nepochs = 1000000\n",
+        "sim.epochs = 1000000 times steps_per_epoch = 10000 is 10000000000 sensing steps per "
+        "trial: allowed at most 10000000",
+    ),
+    "control_period_too_long": (
+        _BASE + "[sim]\ndt = 3600.0\nsteps_per_epoch = 100\n",
+        "sim.dt = 3600.0 times steps_per_epoch = 100 is a control period of 360000.0 s: allowed",
+    ),
+    "lbp_iterations_beyond_int32": (
+        _BASE + "[tracker]\nlbp_iterations = 100000000000\n",
+        "tracker.lbp_iterations = 100000000000 is out of range: allowed [1, 10000]",
+    ),
+    "map_coordinates_too_large": (
+        _BASE + "[map]\nx_range = [-1e300, 1e300]\n",
+        "map.x_range[0] = -1e+300 is out of range: allowed [-1000000.0, 1000000.0]",
+    ),
+    "too_many_rollouts": (
+        _BASE + "[planner]\npopulation = 100000\nsamples = 1000\n",
+        "planner.population = 100000 times samples = 1000 is 100000000 imagined rollouts",
+    ),
+    "duplicate_key": (
+        _BASE + "[sim]\ndt = 0.2\ndt = 0.3\n",
+        "invalid TOML: key 'dt' is defined twice in its table (at line 5, column",
+    ),
+    "duplicate_table": (
+        _BASE + "[sim]\ndt = 0.2\n[sim]\nepochs = 3\n",
+        "invalid TOML: table [sim] is defined twice (at line 5, column",
+    ),
+    "tracker_fidelity": (
+        _BASE + '[planner]\nfidelity = "tracker"\n',
+        'planner.fidelity = "tracker" is not available for planning: its Q-value, jitted at the '
+        "planner's sizes, can deadlock",
+    ),
     "levy_without_n_targets": (
         _MINI.replace(
             "[[truth.routes]]\nstart = [1, 1]\nend = [10, 10]\n", '[truth]\nkind = "levy"\n'
@@ -738,3 +786,63 @@ def test_python_m_jaxmtt_and_no_jax_import():
     )
     out = _run("-c", code)
     assert out.returncode == 0, out.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# Issue 15: simple polygons, ignored settings, the table of malformed inputs in the docs
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("pts", "problem"),
+    [
+        ([(0, 0), (10, 0), (10, 10), (0, 10)], None),
+        ([(0, 0), (10, 0), (10, 4), (4, 4), (4, 10), (0, 10)], None),  # concave "L"
+        ([(0, 0), (10, 10), (10, 0), (0, 10)], "edge 0 ([0.0, 0.0] -> [10.0, 10.0]) meets edge 2"),
+        ([(0, 0), (10, 0), (10, 10), (5, 0), (0, 10)], "meets"),  # a vertex on another edge
+        ([(0, 0), (10, 0), (5, 0), (5, 5)], "overlap (the boundary folds back)"),
+        ([(0, 0), (4, 0), (4, 4), (0, 0), (-4, 4)], "vertex 3 [0.0, 0.0] repeats vertex 0"),
+    ],
+)
+def test_polygon_simplicity(pts, problem):
+    from jaxmtt.config import polygon_simplicity_problem
+
+    got = polygon_simplicity_problem([tuple(map(float, p)) for p in pts])
+    assert got is None if problem is None else problem in got, got
+    if problem is None:
+        MapConfig(polygons=(tuple(pts),))
+    else:
+        with pytest.raises(ConfigError, match="is not a simple polygon"):
+            MapConfig(polygons=(tuple(pts),))
+
+
+def test_settings_the_kind_ignores_are_warned_about(tmp_path, capsys):
+    f = _write(
+        tmp_path,
+        _BASE
+        + '[truth]\nkind = "levy"\nn_targets = 3\nbend = 0.1\n[[truth.add_routes]]\n'
+        + "start = [0, 0]\nend = [5, 5]\n[tracker]\nlbp_iterations = 30\n",
+    )
+    assert main(["scenario", "check", str(f)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        f'warning: {f}: truth.bend, truth.add_routes are ignored with truth.kind = "levy" (free '
+        "Levy flights have uniform headings and, with n_targets given, routes only count "
+        "targets); remove them, or choose the kind that reads them (docs/scenario.md, Truth "
+        "kinds)",
+        f'warning: {f}: tracker.lbp_iterations is ignored with tracker.association = "exact" (it '
+        'is read by "lbp" only); remove it, or set association = "lbp"',
+    ]
+    # a complete file written by `scenario show` (every key, default values) stays quiet
+    assert main(["scenario", "show", "parking"]) == 0
+    shown = _write(tmp_path, capsys.readouterr().out.replace('kind = "route"', 'kind = "levy"'))
+    assert main(["scenario", "check", str(shown)]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_every_malformed_case_is_in_the_docs_table():
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "scenario.md").read_text()
+    table = doc.split("## Malformed inputs and their messages", 1)[1]
+    for case, (_, message) in MALFORMED.items():
+        assert f"| `{case}` |" in table, case
+        assert message in table, (case, message)
