@@ -655,7 +655,9 @@ MALFORMED = {
         _BASE + '[truth]\nreplay_file = "truth.csv"\n',
         'truth.replay_file = "truth.csv" is only read by truth.kind = "replay" (kind is "route"',
     ),
-    "dt_overflows": (_BASE + "[sim]\ndt = 1e308\n", "sim.dt = 1e+308 is out of range: allowed (0.0"),
+    "dt_overflows": (
+        _BASE + "[sim]\ndt = 1e308\n", "sim.dt = 1e+308 is out of range: allowed (0.0, 3600.0]"
+    ),
     "steps_times_epochs_overflow": (
         _BASE + "[sim]\nsteps_per_epoch = 10000\nepochs = 1000000\n",
         "sim.epochs = 1000000 times steps_per_epoch = 10000 is 10000000000 sensing steps per "

@@ -497,10 +497,9 @@ def run_experiment(
     Returns:
         The summary document (also written to ``out/summary.json``).
     """
+    from jaxmtt.config import check_fidelity_usable
     from jaxmtt.experiments.executor import BACKENDS, Chunk, check_batch, execute
     from jaxmtt.experiments.results import read_timings
-
-    from jaxmtt.config import check_fidelity_usable
 
     check_run_options(trials=trials, seed=seed, workers=workers, batch=batch, max_hours=max_hours)
     if any(p != "base" for p in policies):
