@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
-import json
 import os
 import platform
 import time
@@ -73,10 +72,15 @@ def metadata(benchmark: str, quick: bool, config: Mapping[str, Any]) -> dict[str
 
 
 def write_json(doc: Mapping[str, Any], out: str | os.PathLike) -> Path:
-    """Write ``doc`` as indented JSON (parents created); print and return the path."""
+    """Write ``doc`` as indented standard JSON (parents created); print and return the path.
+
+    An undefined value (NaN, infinity) is written as ``null``, as every JSON jaxmtt writes.
+    """
+    from jaxmtt.experiments.storage import dumps_json
+
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(doc, indent=2) + "\n")
+    path.write_text(dumps_json(doc, indent=2) + "\n")
     print(f"wrote {path}")
     return path
 

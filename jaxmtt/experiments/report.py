@@ -148,8 +148,8 @@ def report_markdown(results: Results, window: tuple[float, float] = HANDOFF_WIND
                 f"| {p} | {n} | {_fmt_ci(*mean_ci95(d_all)) if n else 'n/a'} | "
                 f"{_fmt_ci(*mean_ci95(d_win)) if n and d_win.size else 'n/a'} |"
             )
-    machine = s.get("machine", {})
-    ex = s.get("execution", {})
+    machine = _as_dict(s.get("machine"))
+    ex = _as_dict(s.get("execution"))
     lines += [
         "",
         "Planning per decision = time per epoch minus the base policy's time per epoch (same "
@@ -162,26 +162,37 @@ def report_markdown(results: Results, window: tuple[float, float] = HANDOFF_WIND
         f"- Machine: {machine.get('cpu', 'unknown')}, {machine.get('cpu_count', '?')} cores, "
         f"{machine.get('platform', '?')}, Python {machine.get('python', '?')}",
         f"- JAX {s.get('jax_version', '?')} on {machine.get('jax_backend', '?')}: "
-        f"{', '.join(machine.get('devices', [])) or s.get('device', '?')}",
+        f"{', '.join(map(str, machine.get('devices') or [])) or s.get('device', '?')}",
         f"- jaxmtt {s.get('jaxmtt_version', '?')}",
     ]
     return "\n".join(lines) + "\n"
 
 
+def _as_dict(v: Any) -> dict[str, Any]:
+    """``v`` if it is a dictionary, else ``{}`` (a summary edited by hand stays readable)."""
+    return v if isinstance(v, dict) else {}
+
+
+def _finite(v: Any) -> float | None:
+    ok = isinstance(v, int | float) and not isinstance(v, bool)
+    return float(v) if ok and math.isfinite(v) else None
+
+
 def _wall(s: dict[str, Any]) -> str:
-    w = s.get("wall_s")
+    w = _finite(s.get("wall_s"))
     if w is None:
         return "unknown"
     text = f"{w:.1f} s ({w / 60:.1f} min)"
-    ex = s.get("execution", {})
-    if "wall_s_sum" in ex:
-        text += f"; the longest shard (all shards together: {ex['wall_s_sum']:.1f} s)"
+    total = _finite(_as_dict(s.get("execution")).get("wall_s_sum"))
+    if total is not None:
+        text += f"; the longest shard (all shards together: {total:.1f} s)"
     return text
 
 
 def _execution(ex: dict[str, Any]) -> str:
     if "merged_from" in ex:
-        return f"merged from {len(ex['merged_from'])} directories (shards {ex.get('shards')})"
+        n = len(ex["merged_from"]) if isinstance(ex["merged_from"], list) else "?"
+        return f"merged from {n} directories (shards {ex.get('shards')})"
     if not ex:
         return "unknown"
     parts = [f"backend {ex.get('backend')}", f"{ex.get('workers')} workers"]
