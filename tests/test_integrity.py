@@ -300,6 +300,18 @@ def test_garbage_config_json_is_named(results, capsys):
     assert "config_hash = 5 is not a SHA-256 hex digest" in capsys.readouterr().err
 
 
+@pytest.mark.jitted
+def test_garbage_summary_is_named_and_a_hand_edited_one_still_reports(results, capsys):
+    summary = results / "summary.json"
+    doc = _strict(summary.read_text())
+    summary.write_text("[1, 2]")
+    assert main(["report", str(results)]) == 2
+    assert f"{summary}: holds a JSON list, not an object; delete it" in capsys.readouterr().err
+    summary.write_text(json.dumps({**doc, "machine": "x", "wall_s": "y", "execution": 3}))
+    assert main(["report", str(results)]) == 0
+    assert "Total wall time: unknown" in capsys.readouterr().out
+
+
 # ---------------------------------------------------------------------------------------------
 # standard JSON
 # ---------------------------------------------------------------------------------------------
@@ -409,3 +421,14 @@ def test_tracker_fidelity_is_refused_before_anything_compiles(tmp_path, capsys):
         run_experiment(sc, ["base", "greedy"], trials=1, seed=0, out=tmp_path / "x")
     assert not (tmp_path / "x").exists()
     make_policy("base", sc)  # the base policy does not plan
+
+
+def test_enormous_trials_are_warned_about(monkeypatch):
+    from jaxmtt.experiments import run
+    from jaxmtt.world.scenarios import builtin
+
+    assert run._memory_warning(builtin("parking"), 2) is None
+    monkeypatch.setattr(run, "estimate_trial_bytes", lambda sc: 10**15)
+    msg = run._memory_warning(builtin("parking"), 2)
+    assert msg.startswith("each trial's results take about 1e+06 GB in memory (2 at a time)")
+    assert "fewer sim.epochs" in msg

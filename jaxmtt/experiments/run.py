@@ -548,6 +548,9 @@ def run_experiment(
     estimate = Estimate(todo_n, workers)
     bar.eta = estimate.eta
     bar.message(run_size_line(scenario, policies, len(ids), sum(todo_n.values()), workers))
+    memory_warning = _memory_warning(scenario, workers if sum(todo_n.values()) > 1 else 1)
+    if memory_warning and sum(todo_n.values()):
+        _warn(memory_warning)
     bar.update(sum(runs[p].resumed for p in policies))
     limit_s = None if max_hours is None else max_hours * 3600.0
     fresh_compile: dict[str, float] = {}
@@ -626,6 +629,22 @@ def run_experiment(
 def _warn(text: str) -> None:
     sys.stderr.write(f"warning: {text}\n")
     sys.stderr.flush()
+
+
+def _memory_warning(scenario: Scenario, workers: int) -> str | None:
+    """A warning when the trials computed at once would fill more than half the memory."""
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, OSError, ValueError):
+        return None
+    per = estimate_trial_bytes(scenario)
+    if per * workers <= 0.5 * total:
+        return None
+    return (
+        f"each trial's results take about {format_bytes(per)} in memory ({workers} at a time), "
+        f"more than half of this machine's {format_bytes(total)}: the run may fail for lack of "
+        "memory; use fewer sim.epochs, agents or track slots, or fewer --workers"
+    )
 
 
 def run_size_line(

@@ -41,7 +41,6 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
         if os.path.lexists(tmp):
             os.unlink(tmp)
         raise
-    fsync_dir(path.parent)
 
 
 def fsync_dir(folder: str | os.PathLike) -> None:
