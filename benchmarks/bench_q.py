@@ -32,7 +32,11 @@ from jaxmtt.world.scenario_io import load_scenario
 
 
 def numpy_q(trajs, belief, agent_pos, U, scenario):
-    """Vectorised numpy Q-value (information fidelity, same formula as the JAX kernels)."""
+    """Vectorised numpy Q-value (information fidelity, same formula as the JAX kernels).
+
+    Covers the settings of the benchmark's scenario: both rewards, ``planner.search``, no
+    terminal cost, consensus rule ``"paper"``, rectangles only, one imagined step per epoch.
+    """
     pl, cs, sim = scenario.planner, scenario.consensus, scenario.sim
     tau = sim.dt * sim.steps_per_epoch
     F, Q = ncv_matrices(tau, scenario.target_sigma_a)
@@ -66,6 +70,8 @@ def numpy_q(trajs, belief, agent_pos, U, scenario):
             d = mean[..., :2] - pos[:, :, None, :]
             dist = np.linalg.norm(d, axis=-1)
             ok = valid[None, None] & (dist <= d0[None, :, None])
+            if pl.search == "uncertain":  # nothing within d0: the most uncertain track anywhere
+                ok = np.where(ok.any(-1, keepdims=True), ok, valid[None, None])
             tr = np.where(ok, np.trace(omega, axis1=-2, axis2=-1), np.inf)
             pick = np.argmin(tr, axis=-1)
             has = ok.any(-1)
@@ -110,7 +116,12 @@ def numpy_q(trajs, belief, agent_pos, U, scenario):
             A = W @ A
         omega = np.einsum("bij,bjtxy->bitxy", A, omega)
         q = np.einsum("bij,bjtx->bitx", A, q)
-        total += np.mean(np.sum(np.where(valid, np.trace(omega, axis1=-2, axis2=-1), 0), -1), -1)
+        if pl.reward == "info_trace":
+            per = np.trace(omega, axis1=-2, axis2=-1)
+        else:
+            C = np.linalg.inv(omega)
+            per = -(C[..., 0, 0] + C[..., 1, 1])
+        total += np.mean(np.sum(np.where(valid, per, 0), -1), -1)
     return total.reshape(P, S).mean(1)
 
 
