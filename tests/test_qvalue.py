@@ -317,8 +317,13 @@ EXTRA = [
     dict(search="uncertain", d0=6.0),
     dict(reward_every="sensing_step", terminal="mwtp"),
 ]
-EXTRA_CASES = [(r, d, kw) for r in ("pos_cov_trace",) for d in (200.0, 22.0) for kw in EXTRA]
-EXTRA_CASES += [("info_trace", d, EXTRA[i]) for d in (200.0, 22.0) for i in (1, 3)]
+#: Both paths of the fused kernel (d_c = 200: shared belief, 22: per agent) for the settings
+#: they implement separately; central fusion always takes the shared path and the base policy's
+#: search is one function for both, so those run once.
+_BOTH_PATHS = (0, 1, 6)
+EXTRA_CASES = [("pos_cov_trace", d, EXTRA[i]) for i in _BOTH_PATHS for d in (200.0, 22.0)]
+EXTRA_CASES += [("pos_cov_trace", 22.0, EXTRA[i]) for i in (2, 3, 4, 5)]
+EXTRA_CASES += [("info_trace", 200.0, EXTRA[3]), ("info_trace", 22.0, EXTRA[1])]
 EXTRA_IDS = [
     f"{r}-dc{d:g}-" + "-".join(f"{k}={v}" for k, v in kw.items()) for r, d, kw in EXTRA_CASES
 ]
