@@ -106,7 +106,8 @@ def tracker_step(
     """Advance one agent's track table by one sensing step.
 
     Steps: Kalman prediction of every occupied slot; ``R`` per track at its predicted position;
-    chi-square gating; JPDA association probabilities (``cfg.association``); JPDA update;
+    chi-square gating, with :func:`priority_gating` of coasting and hidden tracks
+    (``cfg.priority_gating``); JPDA association probabilities (``cfg.association``); JPDA update;
     detection history of the counted scans; confirmation and deletion; birth from measurements
     in no track's gate.
 
