@@ -244,7 +244,8 @@ def _execution(ex: dict[str, Any]) -> str:
         return f"merged from {n} directories (shards {ex.get('shards')})"
     if not ex:
         return "unknown"
-    parts = [f"backend {ex.get('backend')}", f"{ex.get('workers')} workers"]
+    w = ex.get("workers")
+    parts = [f"backend {ex.get('backend')}", f"{w} worker{'' if w == 1 else 's'}"]
     parts.append(f"batch {ex.get('batch')}")
     if ex.get("shard"):
         parts.append(f"shard {ex['shard']}")

@@ -1,7 +1,8 @@
 """Decision functions of the fleet: ``decide(key, state, params) -> velocities[n, 2]``.
 
 Each policy is built from a scenario by :func:`make_policy` and is a pure function, jitted by the
-caller (the closed loop jits a whole trial around it; :func:`jit_decision` jits one decision).
+caller (the closed loop jits a whole trial around it; ``jax.jit(make_policy(name, scenario))``
+jits one decision).
 
 * ``base`` — the paper's base policy for every agent.
 * ``agent-by-agent`` — the paper's Algorithm 1: start from the base policy, then for each agent in
