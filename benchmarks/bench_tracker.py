@@ -464,7 +464,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",")]
     if args.quick:
-        sizes, args.repeats, args.min_repeats = [4, 8], min(args.repeats, 3), 2
+        sizes, args.repeats, args.min_repeats = [4, 8, 24], min(args.repeats, 3), 2
         args.size_budget = min(args.size_budget, 3.0)
     cfg = load_scenario("parking").tracker
 

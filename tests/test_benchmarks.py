@@ -1,4 +1,10 @@
-"""Each benchmark script runs with --quick and writes JSON of the documented schema.
+"""The benchmark scripts start, and their JSON has the documented schema.
+
+Every script starts (``--help``); ``bench_q`` and ``bench_experiment`` run with ``--quick`` and
+their JSON is checked; the JSON of ``bench_decision``, ``bench_tracker`` and ``bench_scaling``
+is checked on the files the last real runs wrote (``benchmarks/results/``): their ``--quick``
+runs took about a third of the suite's time for what is a schema check (the decision, the
+tracker and the Q-value themselves are tested in their own modules).
 
 Timings are not asserted (speed is measured in benchmarks/, never in tests).
 """
@@ -11,6 +17,26 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+SCRIPTS = ("bench_q", "bench_decision", "bench_tracker", "bench_scaling", "bench_experiment")
+
+
+def _recorded(script):
+    """The JSON the last real run of ``script`` wrote (committed in benchmarks/results/)."""
+    return json.loads((ROOT / "benchmarks" / "results" / f"{script}.json").read_text())
+
+
+def test_every_benchmark_script_starts():
+    for script in SCRIPTS:
+        proc = subprocess.run(
+            [sys.executable, str(ROOT / "benchmarks" / f"{script}.py"), "--help"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert proc.returncode == 0, (script, proc.stderr[-2000:])
+        assert "--quick" in proc.stdout and "--out" in proc.stdout, script
 
 
 def _run(script, tmp_path):
@@ -42,24 +68,28 @@ def _check_timing(row, unit="ms"):
     assert row[f"p10_{unit}"] <= row[f"median_{unit}"] <= row[f"p90_{unit}"]
 
 
-def _check_metadata(doc, name):
-    assert doc["benchmark"] == name and doc["quick"] is True
+def _check_metadata(doc, name, quick=True):
+    assert doc["benchmark"] == name and doc["quick"] is quick
     for k in ("device", "device_kind", "platform", "jax_version", "machine", "date_utc"):
         assert isinstance(doc[k], str) and doc[k]
     assert isinstance(doc["config"], dict)
 
 
-@pytest.mark.jitted
-def test_bench_decision_quick(tmp_path):
-    doc = _run("bench_decision", tmp_path)
-    _check_metadata(doc, "bench_decision")
+def test_bench_decision_json():
+    doc = _recorded("bench_decision")
+    _check_metadata(doc, "bench_decision", quick=False)
     names = {r["policy"] for r in doc["results"]}
     assert names == {"base", "greedy", "agent-by-agent", "all-at-once"}
     for r in doc["results"]:
         assert r["compile_s"] >= 0 and r["median_ms"] > 0 and r["repeats"] >= 1
     ep = doc["epoch"]
     assert ep["epochs"] >= 1 and ep["steps_per_epoch"] >= 1
-    assert [r["policy"] for r in ep["results"]] == ["base", "greedy"]  # --quick: two policies
+    assert [r["policy"] for r in ep["results"]] == [
+        "base",
+        "greedy",
+        "agent-by-agent",
+        "all-at-once",
+    ]
     for r in ep["results"]:
         _check_timing(r)
         assert r["compile_s"] > 0 and r["trial_median_s"] > 0
@@ -67,10 +97,9 @@ def test_bench_decision_quick(tmp_path):
     assert ep["results"][0]["policy"] == "base" and ep["results"][0]["planning_ms_per_epoch"] == 0
 
 
-@pytest.mark.jitted
-def test_bench_tracker_quick(tmp_path):
-    doc = _run("bench_tracker", tmp_path)
-    _check_metadata(doc, "bench_tracker")
+def test_bench_tracker_json():
+    doc = _recorded("bench_tracker")
+    _check_metadata(doc, "bench_tracker", quick=False)
     check = doc["check"]
     assert check["beta_exact_float64"] < 1e-9 and check["beta_exact_float32"] < 1e-4
     assert check["mean_float64"] < 1e-8 and check["beta_lbp_float32_vs_stonesoup_lbp"] < 1e-2
@@ -108,11 +137,10 @@ def test_bench_tracker_quick(tmp_path):
         assert r["compile_s"] > 0
 
 
-@pytest.mark.jitted
-def test_bench_scaling_quick(tmp_path):
-    doc = _run("bench_scaling", tmp_path)
-    _check_metadata(doc, "bench_scaling")
-    assert (tmp_path / "scaling.png").stat().st_size > 0
+def test_bench_scaling_json():
+    doc = _recorded("bench_scaling")
+    _check_metadata(doc, "bench_scaling", quick=False)
+    assert (ROOT / "benchmarks" / "results" / "scaling.png").stat().st_size > 0
     axes = {"agents", "targets", "samples", "population", "horizon"}
     assert set(doc["axes"]) == axes
     assert set(doc["config"]["variants"]["agents"]) == {"agent-by-agent", "all-at-once"}

@@ -327,10 +327,19 @@ EXTRA_CASES += [("info_trace", 200.0, EXTRA[3]), ("info_trace", 22.0, EXTRA[1])]
 EXTRA_IDS = [
     f"{r}-dc{d:g}-" + "-".join(f"{k}={v}" for k, v in kw.items()) for r, d, kw in EXTRA_CASES
 ]
+#: (impl, case): the reference is one implementation for both graphs, so its sensing-rate case
+#: (three times the imagined steps, the slowest eager test) runs once, on the per-agent graph
+EXTRA_RUNS = [
+    (impl, case, i)
+    for impl in ("reference", "fused")
+    for case, i in zip(EXTRA_CASES, EXTRA_IDS, strict=True)
+    if not (impl == "reference" and "sensing_step" in i and "dc200" in i)
+]
 
 
-@pytest.mark.parametrize("impl", ["reference", "fused"])
-@pytest.mark.parametrize("case", EXTRA_CASES, ids=EXTRA_IDS)
+@pytest.mark.parametrize(
+    ("impl", "case"), [(a, b) for a, b, _ in EXTRA_RUNS], ids=[f"{a}-{i}" for a, _, i in EXTRA_RUNS]
+)
 def test_planner_settings_match_numpy_loop(x64, impl, case):
     reward, d_c, kw = case
     sc = make_scenario(reward=reward, comm_range=d_c, weights="metropolis", **kw)
