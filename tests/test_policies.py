@@ -122,6 +122,7 @@ def _lone_track_state(sc, track_xy, n_tracks=1):
     return st._replace(tables=tables)
 
 
+@pytest.mark.jitted
 @pytest.mark.parametrize("search", ["uncertain", "none"])
 def test_base_policy_moves_whenever_a_track_exists_that_nobody_sees(search):
     sc = load_scenario("parking")
@@ -129,7 +130,7 @@ def test_base_policy_moves_whenever_a_track_exists_that_nobody_sees(search):
     params = fleet_params(sc)
     # a coasting track in the far corner, beyond every agent's d0 (about 28-35 m)
     st = _lone_track_state(sc, (95.0, 75.0))
-    u = np.asarray(base_policy_decide(sc)(None, st, params))
+    u = np.asarray(jax.jit(base_policy_decide(sc))(None, st, params))
     speeds = np.linalg.norm(u, axis=1)
     if search == "uncertain":
         assert np.all(speeds > 4.9)  # every agent flies (at v0) toward it
@@ -140,12 +141,13 @@ def test_base_policy_moves_whenever_a_track_exists_that_nobody_sees(search):
         np.testing.assert_array_equal(speeds, 0.0)  # the paper's rule alone: hover
 
 
+@pytest.mark.jitted
 def test_coverage_bounce_flies_and_reflects_at_the_border():
     sc = load_scenario("parking")
     sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, coverage="bounce"))
     params = fleet_params(sc)
     st = _lone_track_state(sc, (0.0, 0.0), n_tracks=0)  # no track at all
-    decide = base_policy_decide(sc)
+    decide = jax.jit(base_policy_decide(sc))
     u = np.asarray(decide(None, st, params))
     np.testing.assert_allclose(np.linalg.norm(u, axis=1), 5.0, rtol=1e-5)
     assert len({tuple(np.round(v, 3)) for v in u}) == 3  # a different heading per agent
