@@ -10,7 +10,7 @@ round-robin, ``--repeats`` times each with fresh keys; each call is timed with
 ``block_until_ready``; the median and the spread are reported (key ``results``).
 
 **Epoch time.** A whole jitted 40-epoch trial of each policy
-(:func:`jaxmtt.experiments.run.trial_function`: truth, sensing, tracking, consensus, OSPA and the
+(:func:`jaxmtt.experiments.executor.trial_program`: sensing, tracking, consensus, OSPA and the
 policy's decision every epoch) is compiled once, then trials ``1..--trial-repeats`` are run
 round-robin over the policies; the trial time divided by the number of epochs is the epoch time,
 ``base`` being the epoch without planning (key ``epoch``).
@@ -26,7 +26,6 @@ import dataclasses
 import itertools
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from _common import (
     compile_jitted,
@@ -41,7 +40,7 @@ from _common import (
     write_json,
 )
 
-from jaxmtt.experiments.run import trial_function
+from jaxmtt.experiments.executor import scenario_numbers, trial_program, trial_truth
 from jaxmtt.fleet import fleet_params
 from jaxmtt.planning.policies import POLICY_NAMES, make_policy
 from jaxmtt.sim.closed_loop import trial_key
@@ -68,16 +67,17 @@ def time_epochs(scenario, repeats, seed=0, options=None, policies=POLICY_NAMES):
     """Per-epoch time of whole jitted trials of each policy (base first), run round-robin."""
     epochs = scenario.sim.epochs
     calls, compile_s = {}, {}
+    shape, numbers = scenario_numbers(scenario)
+    truth = trial_truth(scenario, seed, 0)  # shared by every trial of parking (per_trial false)
     for name in policies:
-        fn = trial_function(scenario, name, seed)
         compiled, compile_s[name] = compile_jitted(
-            fn, trial_key(seed, 0), jnp.int32(0), options=options
+            trial_program(shape, name), trial_key(seed, 0), truth, numbers, options=options
         )
         trials = itertools.count(1)
 
         def call(c=compiled, trials=trials):
             k = next(trials)
-            return c(trial_key(seed, k), jnp.int32(k))
+            return c(trial_key(seed, k), trial_truth(scenario, seed, k), numbers)
 
         calls[name] = call
     times = time_interleaved(calls, repeats)

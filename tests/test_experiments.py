@@ -1,5 +1,6 @@
 """Batch experiments: identical trials on every backend, kill-and-resume, merge, report, --help."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -357,3 +358,49 @@ def _state(pid: int) -> str:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
     except OSError:
         return "Z"
+
+
+@pytest.mark.jitted
+def test_sweep_points_run_one_program_and_equal_single_runs(
+    tmp_path, cache_dir, monkeypatch, capsys
+):
+    """A numbers-only sweep compiles the trial program once (compile counter, in-process) and
+    writes per point the trial files of a plain run of that point, byte for byte; a plain run
+    of a point, and of any other numbers-only edit, does not compile again; the report of the
+    sweep has one row per point."""
+    from jaxmtt.experiments import executor
+    from jaxmtt.world.scenario_io import load_scenario, scenario_to_toml
+
+    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(cache_dir))
+    args = [*RUN, "--trials", "2", "--seed", "5", "--workers", "1"]
+    before = len(executor.COMPILES)
+    out = tmp_path / "sweep"
+    assert main([*args, "--sweep", "agents[*].alpha=0.05,0.3", "--out", str(out)]) == 0
+    assert len(executor.COMPILES) - before <= 1  # 0 if this worker compiled the shape before
+    doc = json.loads((out / "sweep.json").read_text())
+    names = [p["dir"] for p in doc["points"]]
+    assert names == ["agents[*].alpha=0.05", "agents[*].alpha=0.3"]
+    swept = {n: _trial_bytes(out / n) for n in names}
+    assert swept[names[0]] != swept[names[1]]  # alpha changes the noise: other results
+    compiled = len(executor.COMPILES)
+    sc = load_scenario("parking")
+    for name, alpha in zip(names, (0.05, 0.3), strict=True):
+        agents = tuple(
+            dataclasses.replace(a, sensor=dataclasses.replace(a.sensor, alpha=alpha))
+            for a in sc.agents
+        )
+        f = tmp_path / f"{alpha}.toml"
+        f.write_text(scenario_to_toml(dataclasses.replace(sc, agents=agents)))
+        single = tmp_path / f"single{alpha}"
+        assert main([*args, "--scenario", str(f), "--out", str(single)]) == 0
+        assert _trial_bytes(single) == swept[name]
+    assert len(executor.COMPILES) == compiled  # numbers-only edits reuse the program
+    assert main(["report", str(out), "--window", "1,4"]) == 0
+    report = (out / "report.md").read_text()
+    assert "| 0.05 | base | 2 |" in report and "| 0.3 | base | 2 |" in report
+    assert "t = 1–4 s" in report
+    assert main(["plot", str(out), "--formats", "png"]) == 0
+    assert (out / "figures" / "sweep.png").stat().st_size > 1000
+    capsys.readouterr()
+    assert main([*args, "--sweep", "agents[*].alpha=0.1"]) == 2
+    assert "--sweep needs --out" in capsys.readouterr().err

@@ -68,6 +68,7 @@ class ChunkResult:
         trial_s: Compute seconds per trial (a batch's time divided by its size).
         compile_s: Seconds spent compiling in this call (0 when the worker had it compiled).
         pid: Process that computed it.
+        cache_loaded: The compiled program came from JAX's persistent compilation cache.
     """
 
     chunk: Chunk
@@ -75,6 +76,7 @@ class ChunkResult:
     trial_s: list[float]
     compile_s: float
     pid: int
+    cache_loaded: bool = False
 
 
 def result_arrays(res: TrialResult) -> dict[str, np.ndarray]:
@@ -123,18 +125,17 @@ def estimate_trial_bytes(scenario: Scenario) -> int:
 def trial_layout(scenario: Scenario, policy: str, seed: int) -> dict[str, tuple[tuple, str]]:
     """What a trial file of ``policy`` holds: ``{name: (shape, dtype string)}``.
 
-    Found by ``jax.eval_shape`` of the trial function (traced, not compiled: seconds for the
+    Found by ``jax.eval_shape`` of the trial program (traced, not compiled: seconds for the
     planning policies), so it follows the code whatever arrays a trial gains. Used to check
     trial files that the manifest does not record (written by an older jaxmtt, or copied in).
     """
     import jax
-    import jax.numpy as jnp
 
     from jaxmtt.sim.closed_loop import trial_key
 
-    shapes = jax.eval_shape(
-        trial_function(scenario, policy, seed), trial_key(seed, 0), jnp.int32(0)
-    )
+    shape, numbers = scenario_numbers(scenario)
+    truth = jax.eval_shape(lambda: trial_truth(scenario, seed, 0))
+    shapes = jax.eval_shape(trial_program(shape, policy), trial_key(seed, 0), truth, numbers)
     return {
         k: (tuple(int(d) for d in v.shape), np.dtype(v.dtype).str)
         for k, v in _named_arrays(shapes).items()
@@ -162,24 +163,76 @@ def layout_problem(
     return None
 
 
-@functools.lru_cache(maxsize=32)
-def trial_function(scenario: Scenario, policy: str, seed: int) -> Callable:
-    """The jitted ``(key, trial) -> TrialResult`` of one policy (compiled on first use).
+def scenario_numbers(scenario: Scenario) -> tuple[Scenario, tuple]:
+    """The scenario's shape (static) and its numbers as float32 JAX arrays (data).
 
-    Cached per ``(scenario, policy, seed)`` (all hashable), so repeated runs in one process (a
-    notebook, a test) reuse the compiled function.
+    See :mod:`jaxmtt.numbers`: two scenarios that differ only in numbers have equal shapes and
+    run the same compiled :func:`trial_program`.
+    """
+    import jax.numpy as jnp
+
+    from jaxmtt.numbers import split
+
+    shape, numbers = split(scenario)
+    return shape, tuple(jnp.asarray(a, jnp.float32) for a in numbers)
+
+
+@functools.lru_cache(maxsize=32)
+def _truth_program(truth_cfg: Any, map_cfg: Any, n_steps: int, dt: float) -> Callable:
+    import jax
+
+    from jaxmtt.world.truth import generate_truth
+
+    return jax.jit(lambda key: generate_truth(key, truth_cfg, map_cfg, n_steps, dt))
+
+
+def trial_truth(scenario: Scenario, seed: int, trial: int):
+    """The ground truth of trial ``trial`` (:func:`jaxmtt.world.truth.trial_truth_key` rule).
+
+    Computed by its own small compiled program (per truth configuration), outside the trial:
+    the trial takes the truth as an argument, so the truth's settings never recompile a trial.
+    """
+    from jaxmtt.world.truth import trial_truth_key
+
+    tc, sim = scenario.truth, scenario.sim
+    key = trial_truth_key(seed, trial, tc.truth_seed, tc.per_trial)
+    return _truth_program(tc, scenario.map, sim.n_steps, sim.dt)(key)
+
+
+@functools.lru_cache(maxsize=32)
+def trial_program(shape: Scenario, policy: str) -> Callable:
+    """The jitted ``(key, truth, numbers) -> TrialResult`` of one policy on a scenario shape.
+
+    ``shape`` is the static part of a scenario (:func:`scenario_numbers`), ``numbers`` its data
+    part: the program is compiled once per ``(shape, policy)`` and reused for any numbers
+    (cached here and, across processes, by JAX's persistent compilation cache).
     """
     import jax
 
+    from jaxmtt.numbers import fill
     from jaxmtt.planning.policies import make_policy
     from jaxmtt.sim.closed_loop import simulate
 
-    decide = make_policy(policy, scenario)
-
-    def run(key, trial):
-        return simulate(key, scenario, decide, trial=trial, seed=seed)
+    def run(key, truth, numbers):
+        sc = fill(shape, numbers)
+        return simulate(key, sc, make_policy(policy, sc), truth=truth)
 
     return jax.jit(run)
+
+
+def trial_function(scenario: Scenario, policy: str, seed: int) -> Callable:
+    """``(key, trial) -> TrialResult`` of one policy: :func:`trial_truth` + :func:`trial_program`.
+
+    Repeated calls in one process (a notebook, a test) reuse the compiled program, also for a
+    scenario that differs only in numbers.
+    """
+    shape, numbers = scenario_numbers(scenario)
+    program = trial_program(shape, policy)
+
+    def run(key, trial):
+        return program(key, trial_truth(scenario, seed, int(trial)), numbers)
+
+    return run
 
 
 def check_batch(batch: int) -> int:
@@ -197,32 +250,92 @@ def check_batch(batch: int) -> int:
     return batch
 
 
-@functools.lru_cache(maxsize=32)
-def _compiled(scenario: Scenario, policy: str, seed: int, batch: int) -> tuple[Callable, float]:
-    """The compiled trial (``batch == 1``) or batch-of-trials function and its compile time."""
+def _aval(tree: Any) -> Any:
+    """Hashable abstract shapes of a pytree of arrays (a cache key)."""
     import jax
-    import jax.numpy as jnp
+
+    leaves, treedef = jax.tree.flatten(tree)
+    return _Avals(treedef, tuple(jax.ShapeDtypeStruct(a.shape, a.dtype) for a in leaves))
+
+
+@dataclass(frozen=True)
+class _Avals:
+    treedef: Any
+    leaves: tuple
+
+    def tree(self) -> Any:
+        import jax
+
+        return jax.tree.unflatten(self.treedef, list(self.leaves))
+
+
+#: Compile events of :func:`_compiled` in this process (a compile counter for tests and runs):
+#: ``(policy, batch, seconds, loaded_from_persistent_cache)``.
+COMPILES: list[tuple[str, int, float, bool]] = []
+
+_CACHE_HITS = [0]
+_compiled_keys: set = set()
+
+
+def _count_cache_hit(event: str, **_: Any) -> None:
+    if event == "/jax/compilation_cache/cache_hits":
+        _CACHE_HITS[0] += 1
+
+
+def _listen_for_cache_hits() -> None:
+    import jax.monitoring
+
+    if not getattr(_listen_for_cache_hits, "done", False):
+        jax.monitoring.register_event_listener(_count_cache_hit)
+        _listen_for_cache_hits.done = True  # type: ignore[attr-defined]
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled(shape: Scenario, policy: str, batch: int, truth_avals: _Avals, number_avals: _Avals):
+    """The compiled trial (``batch == 1``) or batch-of-trials program and its compile time."""
+    import jax
 
     from jaxmtt.sim.closed_loop import trial_key
 
-    fn = trial_function(scenario, policy, seed)
+    fn = trial_program(shape, policy)
+    truth_aval, numbers_aval = truth_avals.tree(), number_avals.tree()
+    _listen_for_cache_hits()
+    hits = _CACHE_HITS[0]
     t0 = time.perf_counter()
     if batch == 1:
-        compiled = fn.lower(trial_key(seed, 0), jnp.int32(0)).compile()
-        return compiled, time.perf_counter() - t0
-    keys = jnp.stack([trial_key(seed, 0)] * batch)
-    trials = jnp.zeros((batch,), jnp.int32)
-    devices = jax.local_devices()
-    if len(devices) > 1:
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-        mesh = Mesh(np.array(devices), ("trials",))
-        shard = NamedSharding(mesh, PartitionSpec("trials"))
-        vfn = jax.jit(jax.vmap(fn), in_shardings=(shard, shard), out_shardings=shard)
+        compiled = fn.lower(trial_key(0, 0), truth_aval, numbers_aval).compile()
     else:
-        vfn = jax.jit(jax.vmap(fn))
-    compiled = vfn.lower(keys, trials).compile()
-    return compiled, time.perf_counter() - t0
+        keys = jax.ShapeDtypeStruct((batch, *trial_key(0, 0).shape), trial_key(0, 0).dtype)
+        truths = jax.tree.map(
+            lambda a: jax.ShapeDtypeStruct((batch, *a.shape), a.dtype), truth_aval
+        )
+        devices = jax.local_devices()
+        vmapped = jax.vmap(fn, in_axes=(0, 0, None))
+        if len(devices) > 1:
+            from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+            mesh = Mesh(np.array(devices), ("trials",))
+            shard = NamedSharding(mesh, PartitionSpec("trials"))
+            rep = NamedSharding(mesh, PartitionSpec())
+            vfn = jax.jit(vmapped, in_shardings=(shard, shard, rep), out_shardings=shard)
+        else:
+            vfn = jax.jit(vmapped)
+        compiled = vfn.lower(keys, truths, numbers_aval).compile()
+    dt = time.perf_counter() - t0
+    _compiled_keys.add((shape, policy, batch, truth_avals, number_avals))
+    loaded = _CACHE_HITS[0] > hits
+    COMPILES.append((policy, batch, dt, loaded))
+    return compiled, dt, loaded
+
+
+def compiled_in_process(scenario: Scenario, policy: str, seed: int, batch: int = 1) -> bool:
+    """Whether this process holds the compiled trial program of ``policy`` for ``scenario``."""
+    import jax
+
+    shape, numbers = scenario_numbers(scenario)
+    truth = jax.eval_shape(lambda: trial_truth(scenario, seed, 0))
+    key = (shape, policy, batch, _aval(truth), _aval(numbers))
+    return key in _compiled_keys
 
 
 def compute_chunk(scenario: Scenario, seed: int, chunk: Chunk, batch: int = 1) -> ChunkResult:
@@ -235,10 +348,13 @@ def compute_chunk(scenario: Scenario, seed: int, chunk: Chunk, batch: int = 1) -
 
     from jaxmtt.sim.closed_loop import trial_key
 
+    shape, numbers = scenario_numbers(scenario)
+    truths = {k: trial_truth(scenario, seed, k) for k in chunk.trials}
+    avals = (_aval(truths[chunk.trials[0]]), _aval(numbers))
     misses = _compiled.cache_info().misses
-    compiled, compile_s = _compiled(scenario, chunk.policy, seed, batch)
+    compiled, compile_s, loaded = _compiled(shape, chunk.policy, batch, *avals)
     if _compiled.cache_info().misses == misses:  # it was compiled by an earlier call
-        compile_s = 0.0
+        compile_s, loaded = 0.0, False
     arrays, trial_s = [], []
     trials = list(chunk.trials)
     for start in range(0, len(trials), batch):
@@ -246,18 +362,19 @@ def compute_chunk(scenario: Scenario, seed: int, chunk: Chunk, batch: int = 1) -
         t0 = time.perf_counter()
         if batch == 1:
             k = group[0]
-            res = jax.block_until_ready(compiled(trial_key(seed, k), jnp.int32(k)))
+            res = jax.block_until_ready(compiled(trial_key(seed, k), truths[k], numbers))
             outs = [result_arrays(res)]
         else:
             padded = group + [group[-1]] * (batch - len(group))
             keys = jnp.stack([trial_key(seed, k) for k in padded])
-            res = jax.block_until_ready(compiled(keys, jnp.asarray(padded, jnp.int32)))
+            truth = jax.tree.map(lambda *a: jnp.stack(a), *(truths[k] for k in padded))
+            res = jax.block_until_ready(compiled(keys, truth, numbers))
             flat = result_arrays(res)
             outs = [{n: a[i] for n, a in flat.items()} for i in range(len(group))]
         dt = (time.perf_counter() - t0) / len(group)
         arrays.extend(outs)
         trial_s.extend([dt] * len(group))
-    return ChunkResult(chunk, arrays, trial_s, compile_s, os.getpid())
+    return ChunkResult(chunk, arrays, trial_s, compile_s, os.getpid(), loaded)
 
 
 def enable_compilation_cache() -> str | None:

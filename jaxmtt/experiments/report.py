@@ -1,6 +1,7 @@
 """``jaxmtt report DIR``: the summary table of an experiment, printed and written to report.md.
 
-Per policy: trials; mean fleet OSPA over all epochs and over the hand-off window t = 15..35 s,
+Per policy: trials; mean fleet OSPA over all epochs and over a window (``--window``; by default
+the scenario's own hand-off window, t = 15..35 s for the paper's scenarios, none otherwise),
 each with the 95% confidence half-width across trials (each trial's mean over the epochs is one
 sample, so the interval is over independent trials); "all held", the fraction of the epochs
 after t = 20 s in which every existing target is within 10 m of some agent's confirmed track
@@ -27,6 +28,45 @@ from jaxmtt.types import CONFIRMED
 
 #: The paper's hand-off window (s), where greedy is said to degrade.
 HANDOFF_WINDOW = (15.0, 35.0)
+#: Scenarios with a hand-off window of their own (the default ``--window`` of ``report``).
+SCENARIO_WINDOWS = {"parking": HANDOFF_WINDOW, "parking-authors": HANDOFF_WINDOW}
+
+
+def default_window(scenario) -> tuple[float, float] | None:
+    """The report window of a scenario: its own hand-off window, clipped to the trial; or None.
+
+    Only the paper's scenarios (:data:`SCENARIO_WINDOWS`) have one; a window that starts after
+    the trial's last epoch is None.
+    """
+    w = SCENARIO_WINDOWS.get(scenario.name)
+    if w is None:
+        return None
+    end = scenario.sim.period * scenario.sim.epochs
+    if w[0] >= end - 1e-9:
+        return None
+    return (w[0], min(w[1], end))
+
+
+def parse_window(text: str) -> tuple[float, float] | None:
+    """``--window T0,T1`` (seconds, ``0 <= T0 < T1``) or ``none``.
+
+    Raises:
+        ValueError: Naming ``--window`` and the expected form.
+    """
+    if text.strip().lower() == "none":
+        return None
+    parts = text.split(",")
+    try:
+        t0, t1 = (float(v) for v in parts)
+    except ValueError:
+        raise ValueError(
+            f"--window {text!r}: expected T0,T1 in seconds (e.g. 15,35) or none"
+        ) from None
+    if not (math.isfinite(t0) and math.isfinite(t1) and 0 <= t0 < t1):
+        raise ValueError(f"--window {text!r}: need finite 0 <= T0 < T1")
+    return (t0, t1)
+
+
 #: "All held" is the fraction of the epochs ending after this time (s).
 HELD_AFTER = 20.0
 
@@ -81,10 +121,15 @@ def window_mask(scenario, window: tuple[float, float]) -> np.ndarray:
     return (times >= window[0] - 1e-9) & (times <= window[1] + 1e-9)
 
 
-def policy_rows(results: Results, window: tuple[float, float] = HANDOFF_WINDOW) -> list[dict]:
-    """One row of figures per policy with finished trials (canonical policy order)."""
+def policy_rows(
+    results: Results, window: tuple[float, float] | None = HANDOFF_WINDOW
+) -> list[dict]:
+    """One row of figures per policy with finished trials (canonical policy order).
+
+    With ``window`` None the window figures are NaN.
+    """
     sc = results.scenario
-    in_win = window_mask(sc, window)
+    in_win = window_mask(sc, window) if window else np.zeros(sc.sim.epochs, bool)
     timings = read_timings(results.root)
     rows = []
     for p in results.policies:
@@ -112,6 +157,7 @@ def policy_rows(results: Results, window: tuple[float, float] = HANDOFF_WINDOW) 
                 "trial_s": trial_s,
                 "epoch_s": trial_s / sc.sim.epochs,
                 "compile_s": timings.get(p, {}).get("compile_s", math.nan),
+                "compile_runs_s": list(timings.get(p, {}).get("compile_runs_s", [])),
             }
         )
     base = next((r for r in rows if r["policy"] == "base"), None)
@@ -126,13 +172,17 @@ def policy_rows(results: Results, window: tuple[float, float] = HANDOFF_WINDOW) 
 
 
 def paired_differences(
-    results: Results, policy: str, ref: str, window: tuple[float, float] = HANDOFF_WINDOW
+    results: Results, policy: str, ref: str, window: tuple[float, float] | None = HANDOFF_WINDOW
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Per-trial differences ``policy - ref`` of the mean OSPA over all epochs and the window.
 
     Trials are paired by index, over the trials both policies have.
     """
-    in_win = window_mask(results.scenario, window)
+    in_win = (
+        window_mask(results.scenario, window)
+        if window
+        else np.zeros(results.scenario.sim.epochs, bool)
+    )
     common = sorted(set(results.trial_ids(policy)) & set(results.trial_ids(ref)))
     if not common:
         return np.zeros(0), np.zeros(0), 0
@@ -144,12 +194,20 @@ def paired_differences(
     return d.mean(axis=1), d[:, in_win].mean(axis=1) if in_win.any() else np.zeros(0), len(common)
 
 
-def report_markdown(results: Results, window: tuple[float, float] = HANDOFF_WINDOW) -> str:
-    """The report of a results directory as Markdown."""
+def report_markdown(results: Results, window: tuple[float, float] | None | str = "default") -> str:
+    """The report of a results directory as Markdown.
+
+    Args:
+        results: The results.
+        window: The OSPA window ``(t0, t1)`` in seconds, None for no window column, or
+            ``"default"``: the scenario's own (:func:`default_window`).
+    """
+    sc = results.scenario
+    if isinstance(window, str):
+        window = default_window(sc)
     rows = policy_rows(results, window)
     s = results.summary or {}
-    sc = results.scenario
-    lo, hi = window
+    win_head = "" if window is None else f" mean OSPA, t = {window[0]:g}–{window[1]:g} s |"
     lines = [
         f"# Experiment report: {results.root.name}",
         "",
@@ -160,22 +218,24 @@ def report_markdown(results: Results, window: tuple[float, float] = HANDOFF_WIND
         f"trials (Student t). All held = the fraction of the epochs after t = {HELD_AFTER:g} s in "
         "which every existing target is within 10 m of some agent's confirmed track.",
         "",
-        f"| policy | trials | mean OSPA, all epochs | mean OSPA, t = {lo:g}–{hi:g} s | "
+        f"| policy | trials | mean OSPA, all epochs |{win_head} "
         f"all held, t > {HELD_AFTER:g} s | time per trial | time per epoch | "
         "planning per decision | compile |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|" + ("" if window is None else "---:|") + "---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         dec = "n/a" if math.isnan(r["decision_s"]) else f"{r['decision_s'] * 1e3:.0f} ms"
         comp = (
             "n/a" if math.isnan(r["compile_s"]) or not r["compile_s"] else f"{r['compile_s']:.1f} s"
         )
+        if len(r["compile_runs_s"]) > 1:
+            comp += f" (last run {r['compile_runs_s'][-1]:.1f} s)"
         trial = "n/a" if math.isnan(r["trial_s"]) else f"{r['trial_s']:.2f} s"
         epoch = "n/a" if math.isnan(r["epoch_s"]) else f"{r['epoch_s'] * 1e3:.0f} ms"
+        win = "" if window is None else f" {_fmt_ci(r['ospa_window'], r['ospa_window_ci95'])} |"
         lines.append(
-            f"| {r['policy']} | {r['trials']} | {_fmt_ci(r['ospa_all'], r['ospa_all_ci95'])} | "
-            f"{_fmt_ci(r['ospa_window'], r['ospa_window_ci95'])} | "
-            f"{_fmt_pct(r['all_held'], r['all_held_ci95'])} | {trial} | {epoch} | {dec} | "
+            f"| {r['policy']} | {r['trials']} | {_fmt_ci(r['ospa_all'], r['ospa_all_ci95'])} |"
+            f"{win} {_fmt_pct(r['all_held'], r['all_held_ci95'])} | {trial} | {epoch} | {dec} | "
             f"{comp} |"
         )
     ref = next((p for p in ("greedy", "base") if p in results.policies), None)
@@ -188,23 +248,24 @@ def report_markdown(results: Results, window: tuple[float, float] = HANDOFF_WIND
             "trial-to-trial spread of the scenario). Negative = lower OSPA than "
             f"{ref}; an interval that excludes 0 is a significant difference at 95%.",
             "",
-            f"| policy | pairs | Δ mean OSPA, all epochs | Δ mean OSPA, t = {lo:g}–{hi:g} s |",
-            "|---|---:|---:|---:|",
+            f"| policy | pairs | Δ mean OSPA, all epochs |{win_head.replace('mean', 'Δ mean')}",
+            "|---|---:|---:|" + ("" if window is None else "---:|"),
         ]
         for p in others:
             d_all, d_win, n = paired_differences(results, p, ref, window)
-            lines.append(
-                f"| {p} | {n} | {_fmt_ci(*mean_ci95(d_all)) if n else 'n/a'} | "
-                f"{_fmt_ci(*mean_ci95(d_win)) if n and d_win.size else 'n/a'} |"
-            )
+            win = ""
+            if window is not None:
+                win = f" {_fmt_ci(*mean_ci95(d_win)) if n and d_win.size else 'n/a'} |"
+            lines.append(f"| {p} | {n} | {_fmt_ci(*mean_ci95(d_all)) if n else 'n/a'} |{win}")
     machine = _as_dict(s.get("machine"))
     ex = _as_dict(s.get("execution"))
     lines += [
         "",
         "Planning per decision = time per epoch minus the base policy's time per epoch (same "
         "sensing, tracking and consensus, no planning); `benchmarks/bench_decision.py` measures "
-        "the decision alone. Compile = the longest compilation (or cache load) of the policy's "
-        "trial function in any worker.",
+        "the decision alone. Compile = the first compilation (or cache load) of the policy's "
+        "trial program recorded in this directory (later runs reuse it: numbers-only edits "
+        "and resumes do not recompile).",
         "",
         f"- Total wall time: {_wall(s)}",
         f"- Execution: {_execution(ex)}",
@@ -232,7 +293,14 @@ def _wall(s: dict[str, Any]) -> str:
     if w is None:
         return "unknown"
     text = f"{w:.1f} s ({w / 60:.1f} min)"
-    total = _finite(_as_dict(s.get("execution")).get("wall_s_sum"))
+    ex = _as_dict(s.get("execution"))
+    this, loaded = _finite(ex.get("wall_s_this_run")), ex.get("trials_loaded")
+    if this is not None and isinstance(loaded, int) and loaded:
+        text += (
+            f" for all reported trials (the last run {this:.1f} s; {loaded} trials were loaded "
+            "from earlier runs)"
+        )
+    total = _finite(ex.get("wall_s_sum"))
     if total is not None:
         text += f"; the longest shard (all shards together: {total:.1f} s)"
     return text
@@ -254,10 +322,23 @@ def _execution(ex: dict[str, Any]) -> str:
 
 def report_command(args: argparse.Namespace) -> int:
     """Handler of ``jaxmtt report``."""
+    from jaxmtt.experiments.sweep import read_sweep, sweep_markdown
+
+    window = "default" if args.window is None else parse_window(args.window)
+    if read_sweep(args.dir) is not None:
+        if window == "default":  # the points share the scenario's name
+            first = read_sweep(args.dir)["points"][0]["dir"]
+            window = default_window(load_results(Path(args.dir) / first).scenario)
+        text = sweep_markdown(args.dir, window)
+        out = Path(args.out) if args.out else Path(args.dir) / "report.md"
+        write_bytes(out, text.encode())
+        print(text, end="")
+        print(f"\nwrote {out}")
+        return 0
     results = load_results(args.dir)
     if not results.policies:
         raise ValueError(f"{args.dir}: no finished trials to report")
-    text = report_markdown(results)
+    text = report_markdown(results, window)
     out = Path(args.out) if args.out else results.root / "report.md"
     write_bytes(out, text.encode())
     print(text, end="")
@@ -271,11 +352,20 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> None:
         "report",
         help="print the summary table of a results directory and write DIR/report.md",
         description="Summarise a results directory (from `jaxmtt run --out DIR` or `jaxmtt "
-        "merge`): per policy the mean fleet OSPA over all epochs and over t = 15..35 s with 95% "
+        "merge`): per policy the mean fleet OSPA over all epochs and over a window (--window; "
+        "the paper's scenarios: their hand-off window t = 15..35 s) with 95% "
         "confidence intervals, time per trial, per epoch and per decision, compile time, trials; "
         "then the total wall time, the machine and the JAX devices. Printed as Markdown and "
         "written to DIR/report.md.",
     )
     p.add_argument("dir", metavar="DIR", help="results directory")
     p.add_argument("--out", default=None, help="where to write the report (default: DIR/report.md)")
+    p.add_argument(
+        "--window",
+        default=None,
+        metavar="T0,T1",
+        help="OSPA window in seconds, or none (default: the scenario's own hand-off window: "
+        "15,35 for parking and parking-authors, clipped to the trial; none for other scenarios). "
+        "On a sweep's directory (jaxmtt run --sweep) the report is one row per point and policy",
+    )
     p.set_defaults(handler=report_command)

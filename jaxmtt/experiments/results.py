@@ -345,7 +345,9 @@ def read_timings(root: str | Path | None) -> dict[str, dict[str, Any]]:
 
     Returns:
         ``{policy: {"trial_s": {trial: seconds}, "compile_s": seconds}}``; for a trial computed
-        more than once the last entry wins, ``compile_s`` is the longest compile logged.
+        more than once the last entry wins. ``compile_s`` is the longest compile of the first
+        run that compiled (the cold compile a new configuration costs; the workers of one run
+        compile or load concurrently), ``compile_runs_s`` that of every run, in order.
 
     Raises:
         ValueError: A line holds a value that is not allowed (e.g. ``"seconds": null``), or a
@@ -359,7 +361,7 @@ def read_timings(root: str | Path | None) -> dict[str, dict[str, Any]]:
         return out
     for path in sorted(tdir.glob("*.jsonl")):
         trial_s: dict[int, float] = {}
-        compile_s = 0.0
+        runs: dict[str, float] = {}
         try:
             text = path.read_bytes().decode("utf-8", errors="replace")
         except OSError as exc:
@@ -377,8 +379,15 @@ def read_timings(root: str | Path | None) -> dict[str, dict[str, Any]]:
                 k = _timing_value(where, e, "trial", integer=True)
                 trial_s[k] = _timing_value(where, e, "seconds")
             if "compile_s" in e:
-                compile_s = max(compile_s, _timing_value(where, e, "compile_s"))
-        out[path.stem] = {"trial_s": trial_s, "compile_s": compile_s}
+                run = str(e.get("run", ""))  # entries of older versions: one group
+                c = _timing_value(where, e, "compile_s")
+                runs[run] = max(runs.get(run, 0.0), c)
+        compile_runs = list(runs.values())
+        out[path.stem] = {
+            "trial_s": trial_s,
+            "compile_s": compile_runs[0] if compile_runs else 0.0,
+            "compile_runs_s": compile_runs,
+        }
     return out
 
 

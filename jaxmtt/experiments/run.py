@@ -44,6 +44,7 @@ from jaxmtt.experiments.executor import (  # noqa: F401 - result_arrays, trial_f
 from jaxmtt.experiments.manifest import Manifest, is_regular_file, move_aside, rel_name
 from jaxmtt.experiments.stats import mean_ci95
 from jaxmtt.experiments.storage import npz_bytes, write_bytes, write_json
+from jaxmtt.utils.stderr_filter import filtered, stderr_is_tty
 
 #: Most trials one run may ask for (trial indices are 32-bit integers in the compiled program).
 TRIALS_MAX = 1_000_000
@@ -88,11 +89,16 @@ def format_bytes(n: float) -> str:
 
 
 class Progress:
-    """A minimal text progress bar with ETA on stderr (no extra dependency).
+    """A minimal text progress display with ETA on stderr (no extra dependency).
 
+    On a terminal it is a bar redrawn in place; otherwise (a log file, a notebook, CI) it prints
+    plain lines, one every :attr:`every` seconds at most and one at the end (no carriage return).
     ``eta`` (when given) returns the estimated seconds left (:class:`Estimate`); without it the
-    ETA is the mean time per finished item so far times the items left.
+    ETA is the mean time per finished item so far times the items left. ``label`` names what
+    runs (the run sets it to the policy of the last finished trial).
     """
+
+    every = 5.0
 
     def __init__(
         self,
@@ -108,6 +114,8 @@ class Progress:
         self.done = 0
         self.t0 = time.perf_counter()
         self._drawn = False
+        self.tty = stderr_is_tty()
+        self._last_line = -math.inf
 
     def update(self, n: int = 1) -> None:
         """Advance by ``n`` finished items and redraw."""
@@ -115,19 +123,27 @@ class Progress:
         self.draw()
 
     def draw(self) -> None:
-        """Redraw the bar (nothing when disabled)."""
+        """Redraw the bar, or print a plain line when due (nothing when disabled)."""
         if not self.enabled:
             return
-        elapsed = time.perf_counter() - self.t0
+        now = time.perf_counter()
+        elapsed = now - self.t0
         frac = self.done / max(self.total, 1)
         if self.eta is not None:
             eta = self.eta()
         else:
             eta = elapsed / self.done * (self.total - self.done) if self.done else math.nan
+        times = f"{format_duration(elapsed)} elapsed, ETA {format_duration(eta)}"
+        if not self.tty:
+            due = self.done >= self.total or now - self._last_line >= self.every
+            if self.done and due:
+                sys.stderr.write(f"{self.label}: {self.done}/{self.total} trials, {times}\n")
+                sys.stderr.flush()
+                self._last_line = now
+            return
         bar = "#" * int(round(frac * self.width))
         sys.stderr.write(
-            f"\r{self.label} [{bar:<{self.width}}] {self.done}/{self.total} "
-            f"{format_duration(elapsed)} elapsed, ETA {format_duration(eta)}   "
+            f"\r{self.label} [{bar:<{self.width}}] {self.done}/{self.total} {times}   "
         )
         self._drawn = self.done < self.total
         if not self._drawn:
@@ -139,10 +155,10 @@ class Progress:
         if not self.enabled:
             return
         if self._drawn:
-            sys.stderr.write("\r\033[K" if sys.stderr.isatty() else "\n")
+            sys.stderr.write("\r\033[K")
         sys.stderr.write(text + "\n")
         self._drawn = False
-        if 0 < self.done < self.total:
+        if self.tty and 0 < self.done < self.total:
             self.draw()
         sys.stderr.flush()
 
@@ -514,10 +530,13 @@ def run_experiment(
             f"trials k-1, k-1+n, ...): use at most {trials} shards"
         )
     t0 = time.perf_counter()
+    run_id = f"{time.time():.6f}-{os.getpid()}"  # groups this run's compile entries
     bar = Progress(len(ids) * len(policies), "trials", enabled=progress)
     finished = None
+    previous_wall = 0.0  # the wall time of the trials loaded (from the last summary)
     if out is not None:
         _claim_directory(out, scenario, seed, force=force)
+        previous_wall = _previous_wall(out)
         finished = _Finished(out, scenario, seed, warn=_warn)
         finished.clean_temporaries()
     logged = read_timings(out) if out is not None else {}
@@ -552,6 +571,9 @@ def run_experiment(
     if memory_warning and sum(todo_n.values()):
         _warn(memory_warning)
     bar.update(sum(runs[p].resumed for p in policies))
+    for p in policies:
+        if todo_n[p]:
+            bar.message(_compile_line(scenario, p, seed, batch, workers))
     limit_s = None if max_hours is None else max_hours * 3600.0
     fresh_compile: dict[str, float] = {}
     results = execute(
@@ -570,8 +592,9 @@ def run_experiment(
             if res.compile_s:
                 fresh_compile[p] = max(fresh_compile.get(p, 0.0), res.compile_s)
                 if out is not None:
-                    _log_timing(out, p, {"compile_s": res.compile_s, "pid": res.pid})
+                    _log_timing(out, p, {"compile_s": res.compile_s, "pid": res.pid, "run": run_id})
             first = not estimate.times[p]
+            bar.label = p
             size = 0
             for k, arrays, dt in zip(res.chunk.trials, res.arrays, res.trial_s, strict=True):
                 if finished is not None:
@@ -607,23 +630,39 @@ def run_experiment(
         runs[p].compile_s = c
     for p in policies:
         runs[p].ospa_fleet = np.stack([scores[p][k] for k in ids])
+    this_run = time.perf_counter() - t0
+    loaded = sum(runs[p].resumed for p in policies)
     execution = {
         "backend": backend,
         "workers": workers,
         "batch": batch,
         "shard": None if shard is None else f"{shard[0]}/{shard[1]}",
         "trials_requested": trials,
+        "wall_s_this_run": this_run,
+        "trials_loaded": loaded,
     }
     summary = summarize(
         scenario,
         list(runs.values()),
         seed=seed,
-        wall_s=time.perf_counter() - t0,
+        wall_s=this_run + (previous_wall if loaded else 0.0),
         execution=execution,
     )
     if out is not None:
         write_json(out / "summary.json", summary)
     return summary
+
+
+def _previous_wall(out: Path) -> float:
+    """``wall_s`` of the summary of an earlier run into ``out`` (0 if none or unreadable)."""
+    import json
+
+    try:
+        w = json.loads((out / "summary.json").read_text()).get("wall_s", 0.0)
+    except (OSError, ValueError, AttributeError):
+        return 0.0
+    ok = isinstance(w, int | float) and not isinstance(w, bool) and math.isfinite(w) and w >= 0
+    return float(w) if ok else 0.0
 
 
 def _warn(text: str) -> None:
@@ -655,7 +694,7 @@ def run_size_line(
     total = n_trials * len(policies)
     done = total - n_todo
     per = estimate_trial_bytes(scenario)
-    left = f"{n_todo} to compute" + (f", {done} finished" if done else "")
+    left = (f"{done} trials loaded, " if done else "") + f"{n_todo} to compute"
     return (
         f"run: {len(policies)} {'policy' if len(policies) == 1 else 'policies'} x {n_trials} "
         f"trials x {sim.epochs} epochs of {sim.steps_per_epoch} sensing steps = {total} trials "
@@ -666,13 +705,28 @@ def run_size_line(
     )
 
 
+def _compile_line(scenario: Scenario, policy: str, seed: int, batch: int, workers: int) -> str:
+    """The line printed before a policy's trials: whether its program is compiled first."""
+    from jaxmtt.experiments.executor import compiled_in_process
+
+    if workers == 1 and compiled_in_process(scenario, policy, seed, batch):
+        return f"{policy}: trial program already compiled in this process"
+    return (
+        f"{policy}: compiling the trial program (first time for this configuration; cached "
+        "afterwards, also for edits of numbers only)"
+    )
+
+
 def _first_trial_line(policy: str, res, size: int, estimate: Estimate, todo: int) -> str:
     per = estimate.per_trial(policy)
     left = estimate.left.get(policy, 0)
     lanes = min(estimate.workers, max(1, left))
     parts = [f"{policy}: first trial {format_duration(per)}"]
     if res.compile_s:
-        parts[0] += f" (+ compile {format_duration(res.compile_s)})"
+        how = "loaded from the compilation cache in" if res.cache_loaded else "compiled in"
+        parts = [
+            f"{policy}: {how} {format_duration(res.compile_s)}; first trial {format_duration(per)}"
+        ]
     if size:
         parts.append(f"{format_bytes(size)} per file")
     if left:
@@ -796,28 +850,37 @@ def run_command(args) -> int:
     if args.ray_address and args.backend != "ray":
         raise ValueError("--ray-address needs --backend ray")
     enable_compilation_cache()
+    if args.sweep:
+        if out is None:
+            raise ValueError("--sweep needs --out (one results directory per point is written)")
+        from jaxmtt.experiments.sweep import parse_sweep, shape_groups, sweep_points
+
+        axes = parse_sweep(args.sweep)
+        points = sweep_points(scenario, axes)  # every point validated before any compile
+        shapes = shape_groups(points)
     import signal
 
     def _terminate(signum, frame):  # SIGTERM (kill, cluster time limits): stop like Ctrl-C
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, _terminate)
+    options = dict(
+        trials=args.trials,
+        seed=args.seed,
+        progress=not args.quiet,
+        force=args.force,
+        batch=args.batch,
+        workers=workers,
+        backend=args.backend,
+        ray_address=args.ray_address,
+        shard=shard,
+        max_hours=args.max_hours,
+    )
     try:
-        summary = run_experiment(
-            scenario,
-            policies,
-            trials=args.trials,
-            seed=args.seed,
-            out=out,
-            progress=not args.quiet,
-            force=args.force,
-            batch=args.batch,
-            workers=workers,
-            backend=args.backend,
-            ray_address=args.ray_address,
-            shard=shard,
-            max_hours=args.max_hours,
-        )
+        with filtered():  # XLA's "Very slow compile?" banner becomes one line of ours
+            if args.sweep:
+                return _run_sweep(axes, points, shapes, policies, out, options)
+            summary = run_experiment(scenario, policies, out=out, **options)
     except TimeLimitExceeded as exc:
         print(f"\nstopped: {exc}", file=sys.stderr)
         return EXIT_TIME_LIMIT
@@ -827,6 +890,39 @@ def run_command(args) -> int:
         return 130
     finally:
         signal.signal(signal.SIGTERM, previous)
+    _print_summary(summary)
+    if out is not None:
+        print(f"wrote {out / 'summary.json'} and {out / 'trials'}/")
+    return 0
+
+
+def _run_sweep(axes, points, shapes: int, policies, out: Path, options: dict) -> int:
+    """Run every point of a sweep into ``out/<point>``; write ``out/sweep.json``."""
+    from jaxmtt.experiments.sweep import SWEEP_FILE, sweep_document
+
+    quiet = not options["progress"]
+    keys = ", ".join(a.key for a in axes)
+    if not quiet:
+        same = (
+            "numbers only: one compiled program per policy for every point"
+            if shapes == 1
+            else f"{shapes} program shapes (a swept key fixes shapes or structure): each compiles "
+            "once"
+        )
+        print(f"sweep: {len(points)} points of {keys}; {same}", file=sys.stderr)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / SWEEP_FILE, sweep_document(axes, points))
+    for i, pt in enumerate(points, 1):
+        if not quiet:
+            print(f"sweep point {i}/{len(points)}: {pt.name}", file=sys.stderr)
+        summary = run_experiment(pt.scenario, policies, out=out / pt.name, **options)
+        print(f"{pt.name}:")
+        _print_summary(summary)
+    print(f"wrote {out / SWEEP_FILE} and {len(points)} results directories in {out}/")
+    return 0
+
+
+def _print_summary(summary: dict) -> None:
     for name, p in summary["policies"].items():
         med = p["trial_s_median"]
         per = "no trial timed" if med is None or math.isnan(med) else f"{med:.2f} s per trial"
@@ -834,9 +930,6 @@ def run_command(args) -> int:
             f"{name:>14}: {p['trials']} trials, mean OSPA {p['ospa_overall_mean']:.2f} m, "
             f"compile {p['compile_s']:.1f} s, {per}"
         )
-    if out is not None:
-        print(f"wrote {out / 'summary.json'} and {out / 'trials'}/")
-    return 0
 
 
 def add_run_parser(subparsers) -> None:
@@ -891,6 +984,18 @@ def add_run_parser(subparsers) -> None:
         "or has taken them; rerun the same command to go on",
     )
     p.add_argument("--out", default=None, help="output directory (default: print only)")
+    p.add_argument(
+        "--sweep",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="run every value of a scenario number (a dotted key of the scenario file: "
+        "sim.noise_scale, tracker.p_d, agents[0].alpha, agents[*].alpha for every agent); "
+        "repeat for a grid of all combinations. Needs --out: each point writes OUT/KEY=VALUE/ "
+        "(the files of a plain run of that point) and OUT/sweep.json. Points that differ only "
+        "in numbers share one compiled program per policy; `jaxmtt report OUT` shows OSPA "
+        "against the swept value (docs/experiments.md)",
+    )
     p.add_argument(
         "--quiet",
         action="store_true",

@@ -64,11 +64,14 @@ _LOG_2PI = math.log(2.0 * math.pi)
 
 
 # --------------------------------------------------------------------------------------------
-# Parameter validation (plain Python, before anything is traced)
+# Parameter validation (plain Python, before anything is traced). A JAX array is a scenario's
+# number passed as data (``jaxmtt.numbers``), validated by the configuration: passed through.
 # --------------------------------------------------------------------------------------------
 
 
 def _check_open01(name: str, value: float) -> float:
+    if isinstance(value, jax.Array):
+        return value
     v = float(value)
     if not 0.0 < v < 1.0:
         raise ValueError(f"{name} must lie in the open interval (0, 1), got {value!r}")
@@ -76,6 +79,8 @@ def _check_open01(name: str, value: float) -> float:
 
 
 def _check_p_d(p_d: float) -> float:
+    if isinstance(p_d, jax.Array):
+        return p_d
     v = float(p_d)
     if not 0.0 < v <= 1.0:
         raise ValueError(f"p_d must lie in (0, 1], got {p_d!r}")
@@ -83,10 +88,22 @@ def _check_p_d(p_d: float) -> float:
 
 
 def _check_positive(name: str, value: float) -> float:
+    if isinstance(value, jax.Array):
+        return value
     v = float(value)
     if not (v > 0.0 and math.isfinite(v)):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
     return v
+
+
+def _log(x):
+    """``log`` of a Python number in float64 (as before), of an array in its dtype."""
+    return jnp.log(x) if isinstance(x, jax.Array) else math.log(x)
+
+
+def _log1p(x):
+    """``log1p`` of a Python number in float64, of an array in its dtype."""
+    return jnp.log1p(x) if isinstance(x, jax.Array) else math.log1p(x)
 
 
 def _check_iterations(iterations: int) -> int:
@@ -144,11 +161,14 @@ def gate_threshold(p_g: float, dim: int = 2) -> float:
         dim: Measurement dimension, an integer >= 1.
 
     Returns:
-        The threshold :math:`\gamma` as a Python float.
+        The threshold :math:`\gamma` as a Python float (a JAX array when ``p_g`` is one: a
+        scenario's number passed as data, ``dim = 2`` only).
 
     Raises:
         ValueError: If ``p_g`` is outside (0, 1) or ``dim`` is not a positive integer.
     """
+    if isinstance(p_g, jax.Array) and dim == 2:  # a number passed as data (validated upstream)
+        return -2.0 * jnp.log1p(-p_g)
     p = _check_open01("p_g", p_g)
     if isinstance(dim, bool) or int(dim) != dim or dim < 1:
         raise ValueError(f"dim must be an integer >= 1, got {dim!r}")
@@ -262,9 +282,9 @@ def association_log_weights(
     dtype = jnp.result_type(log_lik, jnp.float32)
     tv = track_valid.astype(bool)
     ok = gated.astype(bool) & tv[:, None]
-    det = jnp.where(ok, math.log(p_d) - math.log(lam) + log_lik.astype(dtype), NEG_INF)
+    det = jnp.where(ok, _log(p_d) - _log(lam) + log_lik.astype(dtype), NEG_INF)
     det = jnp.maximum(det, NEG_INF)  # keep NEG_INF-ish entries from drifting
-    missed = jnp.where(tv, math.log1p(-p_d * p_g), 0.0).astype(dtype)
+    missed = jnp.where(tv, _log1p(-p_d * p_g), 0.0).astype(dtype)
     return jnp.concatenate([missed[:, None], det.astype(dtype)], axis=1)
 
 

@@ -30,31 +30,42 @@ if TYPE_CHECKING:
 H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
 
 
-def _check_positive(name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
 
 
-def ncv_matrices(dt: float, sigma_a: float) -> tuple[np.ndarray, np.ndarray]:
+def ncv_matrices(dt: float | Array, sigma_a: float | Array) -> tuple[Array, Array]:
     """Transition matrix ``F`` and process-noise covariance ``Q`` of the NCV model.
 
     Args:
-        dt: Time step in seconds (> 0).
+        dt: Time step in seconds (> 0): a Python number, or an array (a scenario's number
+            passed as data, :mod:`jaxmtt.numbers`; validated by the configuration).
         sigma_a: Acceleration-noise intensity (>= 0); ``sigma_a**2`` is its spectral density.
 
     Returns:
-        ``(F, Q)`` as float64 numpy arrays of shape ``[4, 4]`` (cast by the caller's dtype).
+        ``(F, Q)`` of shape ``[4, 4]``: float64 numpy arrays for Python numbers, JAX arrays of
+        the inputs' dtype otherwise (cast by the caller's dtype).
 
     Raises:
-        ValueError: If ``dt <= 0`` or ``sigma_a < 0``.
+        ValueError: If a Python-number ``dt <= 0`` or ``sigma_a < 0``.
     """
-    _check_positive("dt", dt)
-    if not (isinstance(sigma_a, int | float) and np.isfinite(sigma_a) and sigma_a >= 0):
-        raise ValueError(f"sigma_a must be a finite number >= 0, got {sigma_a!r}")
-    f1 = np.array([[1.0, dt], [0.0, 1.0]])
-    q1 = sigma_a**2 * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
+    if _is_number(dt) and _is_number(sigma_a):
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+        if not (np.isfinite(sigma_a) and sigma_a >= 0):
+            raise ValueError(f"sigma_a must be a finite number >= 0, got {sigma_a!r}")
+        xp = np
+    elif isinstance(dt, bool) or isinstance(sigma_a, bool):
+        raise ValueError(f"dt and sigma_a must be numbers, got {dt!r}, {sigma_a!r}")
+    else:
+        xp = jnp
+    one, zero = xp.ones_like(dt), xp.zeros_like(dt)
+    f1 = xp.stack([xp.stack([one, one * dt]), xp.stack([zero, one])])
+    q1 = sigma_a**2 * xp.stack(
+        [xp.stack([dt**3 / 3.0, dt**2 / 2.0]), xp.stack([dt**2 / 2.0, dt * one])]
+    )
     # (pos, vel) blocks (x) I_2 with state order (x, y, vx, vy).
-    return np.kron(f1, np.eye(2)), np.kron(q1, np.eye(2))
+    return xp.kron(f1, xp.eye(2)), xp.kron(q1, xp.eye(2))
 
 
 def ncv_predict_state(

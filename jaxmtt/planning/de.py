@@ -124,12 +124,18 @@ class DESettings:
                 "an integer >= 0 is required"
             )
         object.__setattr__(self, "generations", int(self.generations))
-        if not _is_real(self.F) or not 0.0 < self.F <= 2.0:
-            raise ValueError(f"DESettings.F = {self.F!r} is not allowed: F must lie in (0, 2]")
-        object.__setattr__(self, "F", float(self.F))
-        if not _is_real(self.CR) or not 0.0 <= self.CR <= 1.0:
-            raise ValueError(f"DESettings.CR = {self.CR!r} is not allowed: CR must lie in [0, 1]")
-        object.__setattr__(self, "CR", float(self.CR))
+        # F and CR may be JAX arrays: a scenario's numbers passed as data (jaxmtt.numbers),
+        # validated by the configuration. Settings holding arrays are not hashable (not static).
+        if not isinstance(self.F, jax.Array):
+            if not _is_real(self.F) or not 0.0 < self.F <= 2.0:
+                raise ValueError(f"DESettings.F = {self.F!r} is not allowed: F must lie in (0, 2]")
+            object.__setattr__(self, "F", float(self.F))
+        if not isinstance(self.CR, jax.Array):
+            if not _is_real(self.CR) or not 0.0 <= self.CR <= 1.0:
+                raise ValueError(
+                    f"DESettings.CR = {self.CR!r} is not allowed: CR must lie in [0, 1]"
+                )
+            object.__setattr__(self, "CR", float(self.CR))
         if self.strategy not in STRATEGIES:
             raise ValueError(
                 f"DESettings.strategy = {self.strategy!r} is not allowed: "

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxmtt.planning.belief import rollout_steps, step_model
 from jaxmtt.planning.rollout_model import mwtp_penalty, rollout_params
@@ -140,6 +141,17 @@ def _sym4_from_dense(m: Float[Array, "... 4 4"]) -> Sym4:
 #: consumers and recomputes shared producers (the whole update chain, broadcast over agents) in
 #: each of them: 3.4x slower for the shared path at the paper's settings (2.3 vs 8.1 ms).
 _UNROLL = 1
+
+
+def _entries(Qn, dtype):
+    """The distinct entries ``(Q_xx, Q_xv, Q_vv)`` of the NCV noise.
+
+    Python floats for a numpy ``Qn`` (a plain scenario), 0-d arrays of ``dtype`` when ``dt`` is
+    data (:mod:`jaxmtt.numbers`).
+    """
+    if isinstance(Qn, np.ndarray):
+        return float(Qn[0, 0]), float(Qn[0, 2]), float(Qn[2, 2])
+    return tuple(jnp.asarray(Qn[i, j], dtype) for i, j in ((0, 0), (0, 2), (2, 2)))
 
 
 def _map(f, *trees):
@@ -288,7 +300,7 @@ def _q_shared(trajs, inputs, first_actions, scenario, *, weight: float):
     tau = scenario.sim.period
     m, h = rollout_steps(scenario)
     _, Qn = step_model(scenario)
-    qa, qb, qc = float(Qn[0, 0]), float(Qn[0, 2]), float(Qn[2, 2])
+    qa, qb, qc = _entries(Qn, dtype)
     valid = belief.valid[None, :, None]
     # the initial belief does not depend on the batch: [T, 1] until the first observation
     cov = _map(lambda a: a[:, None], _sym4_from_dense(belief.cov))
@@ -465,7 +477,7 @@ def _q_per_agent(
     tau = scenario.sim.period
     m, h = rollout_steps(scenario)
     _, Qn = step_model(scenario)
-    qa, qb, qc = float(Qn[0, 0]), float(Qn[0, 2]), float(Qn[2, 2])
+    qa, qb, qc = _entries(Qn, dtype)
     valid = belief.valid[None, :, None]  # [1, T, 1]
     # the initial belief does not depend on agent or batch: [1, T, 1] until the first step
     cov = _map(lambda a: a[None, :, None], _sym4_from_dense(belief.cov))

@@ -22,7 +22,6 @@ the base-policy heading, see ``docs/de.md``).
 
 from __future__ import annotations
 
-import dataclasses
 from functools import partial
 from typing import TYPE_CHECKING
 
@@ -30,6 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxmtt.fleet import FleetParams, FleetState, Policy
+from jaxmtt.numbers import replace
 from jaxmtt.planning import de
 from jaxmtt.planning.base_policy import base_policy, coverage_velocity, info_traces
 from jaxmtt.planning.belief import Belief, belief_from_table
@@ -141,9 +141,8 @@ def agent_by_agent_decide(scenario: Scenario, *, horizon: int | None = None) -> 
     """The paper's agent-by-agent rollout (Algorithm 1), horizon ``planner.horizon``."""
     sc = scenario
     if horizon is not None:
-        sc = dataclasses.replace(
-            scenario, planner=dataclasses.replace(scenario.planner, horizon=horizon)
-        )
+        # Unvalidated replace: the scenario's numbers may be arrays (jaxmtt.numbers).
+        sc = replace(scenario, planner=replace(scenario.planner, horizon=horizon))
 
     def decide(key: jax.Array, state: FleetState, params: FleetParams) -> jax.Array:
         base_u = _base_actions(sc, state, params)

@@ -15,6 +15,8 @@ Files written to ``--out`` (default ``DIR/figures``), one per format for the fig
 from __future__ import annotations
 
 import argparse
+import sys
+import time
 from pathlib import Path
 
 #: Policies tried, in order, when ``--policy`` is not given (the best planner first).
@@ -98,6 +100,11 @@ def plot_command(args: argparse.Namespace) -> int:
     if args.trial is not None and args.trial < 0:
         raise ValueError(f"--trial {args.trial}: must be a trial index >= 0")
     root = Path(args.dir)
+    from jaxmtt.experiments.sweep import read_sweep
+
+    doc = read_sweep(root)
+    if doc is not None:
+        return _plot_sweep(root, doc, args, formats)
     try:
         results = load_results(root)
     except ValueError as exc:
@@ -110,32 +117,58 @@ def plot_command(args: argparse.Namespace) -> int:
     scenario = results.scenario
     arrays = results.trial(policy, trial)
     name = f"trial_{policy}_{trial:05d}"
-    written: list[Path] = []
+    t0 = time.perf_counter()
+
+    def done(paths: list[Path]) -> None:  # progress: every file as soon as it is written
+        for path in paths:
+            print(path, flush=True)
 
     fig = figures.scenario_figure(scenario, arrays["truth_pos"], arrays["truth_exists"])
-    written += figures.save_figure(fig, out / "scenario", formats, dpi=args.dpi)
+    done(figures.save_figure(fig, out / "scenario", formats, dpi=args.dpi))
 
     title = f"{policy}, trial {trial}: final fleet OSPA {float(arrays['ospa_fleet'][-1]):.1f} m"
     fig = figures.trial_figure(scenario, arrays, title=title)
-    written += figures.save_figure(fig, out / name, formats, dpi=args.dpi)
+    done(figures.save_figure(fig, out / name, formats, dpi=args.dpi))
 
     handoff = (15.0, 35.0) if scenario.name.startswith("parking") else None
     fig = figures.ospa_figure(results, handoff=handoff)
-    written += figures.save_figure(fig, out / "ospa", formats, dpi=args.dpi)
+    done(figures.save_figure(fig, out / "ospa", formats, dpi=args.dpi))
 
     if not args.no_gif:
-        written.append(
-            figures.animate_trial(
-                scenario,
-                arrays,
-                out / f"{name}.gif",
-                fps=GIF_FPS,
-                dpi=GIF_DPI,
-                title=f"{policy}, trial {trial}",
-            )
+        frames = scenario.sim.epochs
+        print(
+            f"writing the GIF: {frames} frames at {GIF_DPI} dpi (the slowest part; --no-gif "
+            "skips it) ...",
+            file=sys.stderr,
+            flush=True,
         )
-    for path in written:
+        t1 = time.perf_counter()
+        gif = figures.animate_trial(
+            scenario,
+            arrays,
+            out / f"{name}.gif",
+            fps=GIF_FPS,
+            dpi=GIF_DPI,
+            title=f"{policy}, trial {trial}",
+        )
+        done([gif])
+        print(f"GIF written in {time.perf_counter() - t1:.1f} s", file=sys.stderr)
+    print(f"figures written in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return 0
+
+
+def _plot_sweep(root: Path, doc: dict, args: argparse.Namespace, formats: list[str]) -> int:
+    """``jaxmtt plot`` on a sweep's directory: ``sweep.<fmt>``, OSPA against the swept values."""
+    from jaxmtt.experiments.sweep import sweep_rows
+    from jaxmtt.plots import figures
+    from jaxmtt.plots.sweep import sweep_figure
+
+    keys = [a["key"] for a in doc["axes"]]
+    fig = sweep_figure(sweep_rows(root, None), keys)
+    out = Path(args.out) if args.out else root / "figures"
+    for path in figures.save_figure(fig, out / "sweep", formats, dpi=args.dpi):
         print(path)
+    print(f"(per point: jaxmtt plot {root}/<point>)")
     return 0
 
 

@@ -42,6 +42,8 @@ def make_occlusion(
     Raises:
         ValueError: If a rectangle has min > max or a polygon has fewer than 3 vertices.
     """
+    if any(isinstance(v, jax.Array) for v in (rects, *polygons)):
+        return _occlusion_from_arrays(rects, polygons)
     r = np.zeros((len(rects), 4))
     for i, rect in enumerate(rects):
         if len(rect) != 4:
@@ -59,6 +61,27 @@ def make_occlusion(
         p[i, : len(arr)] = arr
         p[i, len(arr) :] = arr[-1]
     return OcclusionMap(rects=jnp.asarray(r, jnp.float32), polys=jnp.asarray(p, jnp.float32))
+
+
+def _occlusion_from_arrays(rects, polygons) -> OcclusionMap:
+    """The same map from arrays (a scenario's numbers passed as data; validated by the config).
+
+    ``rects`` is ``[K, 4]`` (or an empty tuple), each polygon ``[V_i, 2]``; the layout and the
+    padding are those of the Python-list path, so both give equal arrays.
+    """
+    r = jnp.asarray(rects, jnp.float32).reshape(-1, 4) if len(rects) else jnp.zeros((0, 4))
+    v_max = max([3] + [len(p) for p in polygons])
+    padded = [
+        jnp.concatenate(
+            [
+                jnp.asarray(p, jnp.float32),
+                jnp.broadcast_to(jnp.asarray(p[-1], jnp.float32), (v_max - len(p), 2)),
+            ]
+        )
+        for p in polygons
+    ]
+    p = jnp.stack(padded) if padded else jnp.zeros((0, v_max, 2), jnp.float32)
+    return OcclusionMap(rects=r.astype(jnp.float32), polys=p)
 
 
 def _in_polygon(poly: Float[Array, "V 2"], pos: Float[Array, "2"]) -> Bool[Array, ""]:

@@ -1,0 +1,281 @@
+"""Parameter sweeps: ``jaxmtt run --sweep KEY=V1,V2,...``.
+
+A sweep runs the same policies and trials at every point of a grid of scenario values. Keys are
+dotted paths of the scenario file (``sim.noise_scale``, ``tracker.p_d``, ``agents[1].alpha``;
+``agents[*].alpha`` sets every agent), values numbers; several ``--sweep`` options form the
+grid of all their combinations. Every point is validated before anything is compiled (an error
+names the key, the value and the allowed range).
+
+A point that changes only numbers has the same scenario *shape* (:mod:`jaxmtt.numbers`) as the
+others, so it runs the very same compiled trial program: a sweep over ``alpha`` compiles each
+policy once, whatever the number of points. A key that changes shapes or program structure
+(``planner.horizon``, ``tracker.max_tracks``, ...) is allowed; its points compile their own
+programs, and the run says so before it starts.
+
+Each point writes one ordinary results directory, ``OUT/<key>=<value>[,<key>=<value>...]``,
+with the same files as a plain ``jaxmtt run`` of that point (byte for byte: it is the same
+program on the same keys), and ``OUT/sweep.json`` lists the points. ``jaxmtt report OUT`` and
+``jaxmtt plot OUT`` show OSPA against the swept value(s).
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from jaxmtt.config import Scenario
+
+SWEEP_FILE = "sweep.json"
+SWEEP_FORMAT = 1
+
+_KEY_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\[(\d+|\*)\])?\Z")
+
+
+@dataclass(frozen=True)
+class SweepAxis:
+    """One swept key and its values.
+
+    Attributes:
+        key: Dotted path in the scenario file (``agents[*].alpha``).
+        values: The values, in the order given.
+    """
+
+    key: str
+    values: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One point of the grid.
+
+    Attributes:
+        values: ``{key: value}`` of this point.
+        name: Its results directory's name, ``key=value[,key=value...]``.
+        scenario: The validated scenario of the point.
+    """
+
+    values: dict[str, float]
+    name: str
+    scenario: Scenario
+
+
+def _number(text: str, key: str) -> float | int:
+    t = text.strip()
+    try:
+        v: float | int = int(t)
+    except ValueError:
+        try:
+            v = float(t)
+        except ValueError:
+            raise ValueError(f"--sweep {key}: {t!r} is not a number") from None
+    if isinstance(v, float) and not math.isfinite(v):
+        raise ValueError(f"--sweep {key}: {t!r} is not a finite number")
+    return v
+
+
+def parse_sweep(specs: Sequence[str]) -> list[SweepAxis]:
+    """Parse ``--sweep`` options (``KEY=V1,V2,...``; each key at most once).
+
+    Raises:
+        ValueError: On a malformed option (the message shows the expected form).
+    """
+    axes: list[SweepAxis] = []
+    for spec in specs:
+        key, eq, values = spec.partition("=")
+        key = key.strip()
+        if not eq or not key or not values.strip():
+            raise ValueError(
+                f"--sweep {spec!r}: expected KEY=V1,V2,... (e.g. --sweep agents[*].alpha=0.05,0.1)"
+            )
+        parts = key.split(".")
+        if not all(_KEY_RE.match(p) for p in parts):
+            raise ValueError(
+                f"--sweep {spec!r}: {key!r} is not a dotted key path of the scenario file (e.g. "
+                "sim.noise_scale, tracker.p_d, agents[0].alpha, agents[*].alpha)"
+            )
+        if any(a.key == key for a in axes):
+            raise ValueError(f"--sweep {key}: the key is given twice")
+        vals = tuple(_number(v, key) for v in values.split(","))
+        if len(set(vals)) != len(vals):
+            raise ValueError(f"--sweep {spec!r}: a value is repeated")
+        axes.append(SweepAxis(key, vals))
+    return axes
+
+
+def _set_path(d: dict[str, Any], key: str, value: float | int) -> None:
+    """Set ``key`` (dotted, with ``[i]`` or ``[*]``) in the TOML-shaped dict ``d``."""
+    nodes: list[Any] = [d]
+    parts = key.split(".")
+    for depth, part in enumerate(parts):
+        m = re.match(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+|\*)\])?\Z", part)
+        assert m is not None
+        name, index = m.group(1), m.group(2)
+        last = depth == len(parts) - 1
+        nxt: list[Any] = []
+        for node in nodes:
+            if not isinstance(node, dict) or name not in node:
+                where = ".".join(parts[:depth]) or "the top level"
+                raise ValueError(f"--sweep {key}: the scenario has no key {name!r} in {where}")
+            child = node[name]
+            if index is None:
+                if last:
+                    _check_numeric(key, child)
+                    node[name] = value
+                else:
+                    nxt.append(child)
+                continue
+            if not isinstance(child, list):
+                raise ValueError(f"--sweep {key}: {name} is not a list (drop the [..])")
+            idx = range(len(child)) if index == "*" else [int(index)]
+            for i in idx:
+                if i >= len(child):
+                    raise ValueError(
+                        f"--sweep {key}: {name} has {len(child)} entries: allowed indices "
+                        f"0 to {len(child) - 1} (or *)"
+                    )
+                if last:
+                    _check_numeric(key, child[i])
+                    child[i] = value
+                else:
+                    nxt.append(child[i])
+        nodes = nxt
+
+
+def _check_numeric(key: str, current: Any) -> None:
+    if current is not None and (isinstance(current, bool) or not isinstance(current, int | float)):
+        raise ValueError(
+            f"--sweep {key}: the scenario's value there is {current!r}, not a number: only "
+            "numbers can be swept"
+        )
+
+
+def _format(v: float | int) -> str:
+    return repr(v)
+
+
+def point_name(values: dict[str, float | int]) -> str:
+    """The directory name of a point: ``key=value`` pairs joined by commas."""
+    return ",".join(f"{k}={_format(v)}" for k, v in values.items())
+
+
+def sweep_points(scenario: Scenario, axes: Sequence[SweepAxis]) -> list[SweepPoint]:
+    """Every point of the grid, each a validated scenario (nothing is compiled).
+
+    Raises:
+        ValueError: If a key does not exist or holds no number, or a point is not a valid
+            scenario (the message names the point and the scenario's own error).
+    """
+    from jaxmtt.config import ConfigError, ScenarioError
+    from jaxmtt.world.scenario_io import scenario_from_dict
+
+    raw = scenario.to_dict(resolved=False)
+    points = []
+    for combo in itertools.product(*(a.values for a in axes)):
+        values = {a.key: v for a, v in zip(axes, combo, strict=True)}
+        d = copy.deepcopy(raw)
+        for k, v in values.items():
+            _set_path(d, k, v)
+        try:
+            sc = scenario_from_dict(d, source=f"sweep point {point_name(values)}")
+        except (ScenarioError, ConfigError) as exc:
+            raise ValueError(f"--sweep point {point_name(values)}: {exc}") from None
+        points.append(SweepPoint(values, point_name(values), sc))
+    return points
+
+
+def shape_groups(points: Sequence[SweepPoint]) -> int:
+    """How many distinct compiled-program shapes the points need (1 for numbers only)."""
+    from jaxmtt.numbers import split
+
+    return len({split(p.scenario)[0] for p in points})
+
+
+def sweep_document(axes: Sequence[SweepAxis], points: Sequence[SweepPoint]) -> dict[str, Any]:
+    """The ``sweep.json`` document: the axes and, per point, its values and directory."""
+    return {
+        "format": SWEEP_FORMAT,
+        "axes": [{"key": a.key, "values": list(a.values)} for a in axes],
+        "points": [{"dir": p.name, "values": dict(p.values)} for p in points],
+    }
+
+
+def read_sweep(path: str | Path) -> dict[str, Any] | None:
+    """The sweep document of a sweep's output directory, or None if it is not one."""
+    import json
+
+    f = Path(path) / SWEEP_FILE
+    if not f.is_file():
+        return None
+    doc = json.loads(f.read_text())
+    if not isinstance(doc, dict) or doc.get("format") != SWEEP_FORMAT:
+        raise ValueError(f"{f}: not a jaxmtt sweep file (format {SWEEP_FORMAT})")
+    return doc
+
+
+def sweep_rows(root: str | Path, window: tuple[float, float] | None) -> list[dict[str, Any]]:
+    """Per point and policy, the report's figures (:func:`jaxmtt.experiments.report.policy_rows`).
+
+    Points without finished trials are skipped. Each row adds the point's ``values`` and ``dir``.
+    """
+    from jaxmtt.experiments.report import policy_rows
+    from jaxmtt.experiments.results import load_results
+
+    root = Path(root)
+    doc = read_sweep(root)
+    if doc is None:
+        raise ValueError(f"{root}: no {SWEEP_FILE} (not a sweep's output directory)")
+    rows = []
+    for pt in doc["points"]:
+        d = root / pt["dir"]
+        if not (d / "config.json").is_file():
+            continue
+        results = load_results(d)
+        if not results.policies:
+            continue
+        for r in policy_rows(results, window):
+            rows.append({"dir": pt["dir"], "values": pt["values"], **r})
+    return rows
+
+
+def sweep_markdown(root: str | Path, window: tuple[float, float] | None) -> str:
+    """The report of a sweep: one table row per point and policy."""
+    from jaxmtt.experiments.report import _fmt_ci, _fmt_pct
+
+    doc = read_sweep(root)
+    assert doc is not None
+    keys = [a["key"] for a in doc["axes"]]
+    rows = sweep_rows(root, window)
+    if not rows:
+        raise ValueError(f"{root}: no sweep point has finished trials yet")
+    win = "" if window is None else f"mean OSPA, t = {window[0]:g}–{window[1]:g} s | "
+    lines = [
+        f"# Sweep report: {Path(root).name}",
+        "",
+        f"{len(doc['points'])} points of {', '.join(f'`{k}`' for k in keys)}; fleet OSPA (m), "
+        "± the 95% confidence half-width over trials; per point the full report is "
+        "`jaxmtt report OUT/<point>`.",
+        "",
+        "| "
+        + " | ".join(keys)
+        + " | policy | trials | mean OSPA, all epochs | "
+        + win
+        + "all held | time per trial |",
+        "|" + "---:|" * len(keys) + "---|---:|---:|" + ("---:|" if window else "") + "---:|---:|",
+    ]
+    for r in rows:
+        vals = " | ".join(f"{r['values'][k]:g}" for k in keys)
+        w = f"{_fmt_ci(r['ospa_window'], r['ospa_window_ci95'])} | " if window else ""
+        trial = "n/a" if math.isnan(r["trial_s"]) else f"{r['trial_s']:.2f} s"
+        lines.append(
+            f"| {vals} | {r['policy']} | {r['trials']} | "
+            f"{_fmt_ci(r['ospa_all'], r['ospa_all_ci95'])} | {w}"
+            f"{_fmt_pct(r['all_held'], r['all_held_ci95'])} | {trial} |"
+        )
+    return "\n".join(lines) + "\n"
