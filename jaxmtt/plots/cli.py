@@ -210,7 +210,10 @@ def add_plot_parser(subparsers: argparse._SubParsersAction) -> None:
         "(default: png,pdf)",
     )
     p.add_argument(
-        "--no-gif", action="store_true", help="do not write the animated GIF of the trial"
+        "--no-gif",
+        action="store_true",
+        help="do not write the animated GIF of the trial (the slowest part: about 16 s for 40 "
+        "epochs on a 2-core CPU)",
     )
     p.add_argument(
         "--dpi",
