@@ -103,11 +103,13 @@ def _walk_split(obj: Any, path: str, out: list[tuple[str, np.ndarray]]) -> Any:
         return Number(())
     if isinstance(obj, tuple):
         if _is_numeric_tuple(obj):
-            a = np.asarray(obj, np.float64)
-            if a.dtype == object:  # ragged (cannot happen for validated fields)
-                raise ValueError(f"{path} is a ragged tuple of numbers")
-            out.append((path, a))
-            return Number(tuple(a.shape))
+            try:
+                a = np.asarray(obj, np.float64)
+            except ValueError:  # ragged, e.g. polygons of different vertex counts: per element
+                a = None
+            if a is not None:
+                out.append((path, a))
+                return Number(tuple(a.shape))
         return tuple(_walk_split(v, _join(path, i), out) for i, v in enumerate(obj))
     return obj
 

@@ -3,6 +3,7 @@
 import dataclasses
 import os
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -85,6 +86,31 @@ def test_fill_restores_the_numbers_and_the_paths_name_them(parking):
     assert g.horizon == 1 and g.de_f is back.planner.de_f
     with pytest.raises(TypeError, match="no field"):
         replace(back.planner, nonsense=1)
+
+
+def test_polygons_of_different_sizes_are_one_number_each(parking):
+    polys = (
+        ((0.0, 60.0), (20.0, 60.0), (20.0, 70.0), (5.0, 75.0)),
+        ((60.0, 0.0), (70.0, 5.0), (65.0, 10.0)),
+    )
+    sc = _with(parking, map__polygons=polys)
+    paths = number_paths(sc)
+    assert "map.polygons[0]" in paths and "map.polygons[1]" in paths
+    shape, numbers = split(sc)
+    assert [
+        n.shape for n, p in zip(numbers, paths, strict=True) if p.startswith("map.polygons")
+    ] == [
+        (4, 2),
+        (3, 2),
+    ]
+    moved = _with(parking, map__polygons=tuple(tuple((x + 1, y) for x, y in p) for p in polys))
+    assert split(moved)[0] == shape
+    from jaxmtt.world.occlusion import make_occlusion
+
+    occ = fill(shape, [jnp.asarray(n) for n in numbers]).map.occlusion()
+    ref = make_occlusion(sc.map.rects, sc.map.polygons)  # the Python-list path
+    np.testing.assert_array_equal(occ.rects, ref.rects)
+    np.testing.assert_array_equal(occ.polys, ref.polys)
 
 
 def test_sweep_options_are_parsed_and_points_validated(parking):

@@ -110,7 +110,8 @@ def measure(
             detections beyond the capacity are dropped).
         noise_scale: Scale of the simulated noise covariance relative to ``R`` (1 = the
             tracker's model; the authors' code used 0.5).
-        clutter_rate: Expected false alarms per square metre of FoV (0 = none, the paper).
+        clutter_rate: Expected false alarms per square metre of FoV (0 = none, the paper); a
+            Python number or a 0-d array.
 
     Returns:
         ``(scan, from_target, source)``: the padded scan, which slots hold target-originated
@@ -126,7 +127,10 @@ def measure(
     z_t = target_pos + jnp.einsum("kij,kj->ki", chol, eps)
 
     n_cl_slots = max(max_meas - k, 0)
-    if clutter_rate > 0 and n_cl_slots > 0:
+    # A Python 0 draws no clutter at all; an array (a scenario's number passed as data,
+    # jaxmtt.numbers, kept static when 0) may be any rate >= 0.
+    no_clutter = isinstance(clutter_rate, int | float) and clutter_rate <= 0
+    if not no_clutter and n_cl_slots > 0:
         lam = clutter_rate * cam.fov**2
         n_cl = jnp.minimum(jax.random.poisson(k_nc, lam), n_cl_slots)
         u = jax.random.uniform(k_cl, (n_cl_slots, 2), dtype=target_pos.dtype) - 0.5
