@@ -52,6 +52,21 @@ def test_same_key_same_trial_bitwise(runs):
 
 
 @pytest.mark.jitted
+def test_numbers_as_data_give_the_trial_of_a_static_scenario(runs, parking):
+    """The executor's trial program (numbers and truth as arguments, jaxmtt.numbers) gives the
+    trial of the program with every number compiled in, to float32 rounding."""
+    from jaxmtt.experiments.executor import trial_function
+
+    _, res, _ = runs
+    with jax.disable_jit(False):
+        new = jax.block_until_ready(trial_function(parking, "base", 0)(trial_key(0, 1), 1))
+    np.testing.assert_array_equal(np.asarray(new.truth.pos), np.asarray(res[1].truth.pos))
+    np.testing.assert_array_equal(np.asarray(new.n_confirmed), np.asarray(res[1].n_confirmed))
+    np.testing.assert_allclose(np.asarray(new.agent_pos), np.asarray(res[1].agent_pos), atol=1e-4)
+    np.testing.assert_allclose(np.asarray(new.ospa_fleet), np.asarray(res[1].ospa_fleet), atol=1e-3)
+
+
+@pytest.mark.jitted
 def test_tracks_finite_pd_and_targets_confirmed(runs, parking):
     _, res, _ = runs
     for r in res:
