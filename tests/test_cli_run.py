@@ -10,9 +10,15 @@ from jaxmtt.cli import main
 
 @pytest.mark.jitted
 def test_run_twice_gives_bit_identical_files(tmp_path, monkeypatch, capsys):
+    from jaxmtt.experiments import executor
+
     monkeypatch.setenv("JAXMTT_CACHE_DIR", "off")
+    # in this process (--workers 1): the second run reuses the compiled program, as a notebook
     args = ["run", "--scenario", "parking", "--policy", "base", "--trials", "2", "--epochs", "3"]
+    args += ["--workers", "1"]
+    compiles = len(executor.COMPILES)
     assert main([*args, "--seed", "4", "--out", str(tmp_path / "a"), "--quiet"]) == 0
+    compiled_here = len(executor.COMPILES) > compiles  # not if an earlier test compiled it
     assert main([*args, "--seed", "4", "--out", str(tmp_path / "b"), "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "base: 2 trials" in out
@@ -29,9 +35,8 @@ def test_run_twice_gives_bit_identical_files(tmp_path, monkeypatch, capsys):
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
     pol = summary["policies"]["base"]
     assert pol["trials"] == 2 and len(pol["ospa_mean"]) == 3 and len(pol["ospa_ci95"]) == 3
-    assert (
-        pol["compile_s"] > 0 and summary["config_hash"] and summary["config"]["sim"]["epochs"] == 3
-    )
+    assert (pol["compile_s"] > 0) == compiled_here
+    assert summary["config_hash"] and summary["config"]["sim"]["epochs"] == 3
     # no temporary files left behind
     assert not list((tmp_path / "a").rglob("*.tmp"))
 
@@ -52,6 +57,7 @@ def test_rerun_resumes_and_other_config_is_refused(tmp_path, monkeypatch, capsys
     monkeypatch.setenv("JAXMTT_CACHE_DIR", "off")
     out = tmp_path / "r"
     base = ["run", "--policy", "base", "--epochs", "3", "--out", str(out), "--quiet"]
+    base += ["--workers", "1"]
     assert main([*base, "--trials", "2", "--seed", "4"]) == 0
     first = {f.name: f.stat().st_mtime_ns for f in (out / "trials" / "base").glob("*.npz")}
     assert sorted(first) == ["00000.npz", "00001.npz"]
