@@ -93,11 +93,27 @@ def test_jitted_decision_equals_unjitted(decision_state):
 
 @pytest.mark.jitted
 def test_forty_epoch_trial_compiles_once():
+    """One compile of the agent-by-agent trial program serves two trials and an edit of numbers
+    only (DE F and CR, detection probability, a camera's alpha: jaxmtt.numbers)."""
+    from jaxmtt.experiments.executor import scenario_numbers, trial_function, trial_program
+
     sc = _small(load_scenario("parking"), samples=2, population=4, generations=1)
-    decide = make_policy("agent-by-agent", sc)
-    fn = jax.jit(lambda k, t: simulate(k, sc, decide, trial=t))
-    outs = [fn(trial_key(1, t), jnp.int32(t)) for t in range(2)]
-    assert fn._cache_size() == 1
+    edited = dataclasses.replace(
+        sc,
+        planner=dataclasses.replace(sc.planner, de_f=0.5, de_cr=0.7),
+        tracker=dataclasses.replace(sc.tracker, p_d=0.8),
+        agents=(
+            dataclasses.replace(
+                sc.agents[0], sensor=dataclasses.replace(sc.agents[0].sensor, alpha=0.3)
+            ),
+            *sc.agents[1:],
+        ),
+    )
+    outs = [
+        trial_function(s, "agent-by-agent", 1)(trial_key(1, t), t)
+        for t, s in enumerate((sc, edited))
+    ]
+    assert trial_program(scenario_numbers(sc)[0], "agent-by-agent")._cache_size() == 1
     assert outs[0].ospa_fleet.shape == (sc.sim.epochs,) == (40,)
     assert np.all(np.isfinite(np.asarray(outs[1].ospa_fleet)))
 
