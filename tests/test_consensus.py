@@ -340,6 +340,27 @@ def test_paper_weights_converge_to_degree_weighted_average(x64):
     assert np.abs(q_lim - q0.mean(axis=0)).max() > 1e-3
 
 
+@pytest.mark.jitted
+@pytest.mark.parametrize("weights", ["paper", "metropolis"])
+def test_L_iterations_equal_W_to_the_L_when_every_agent_holds_every_track(x64, weights):
+    """The planner's model of consensus (the fused Q kernel applies ``W^L`` to the imagined
+    information, docs/planning.md): when every agent holds every track, ``L`` iterations of
+    :func:`consensus` are exactly ``X(L) = W^L X(0)`` for finite ``L``, not only in the limit."""
+    rng = np.random.default_rng(11)
+    n, L = 4, 5
+    fleet, tracks = same_targets_fleet(n, rng, np.float64, slots=[(0, 1), (1, 0), (0, 1), (2, 3)])
+    a_np = np_adj([(0, 1), (1, 2), (2, 3), (0, 2)], n)  # irregular: degrees 2, 2, 3, 1
+    a = jnp.asarray(a_np)
+    out = jax.jit(partial(consensus, iterations=L, weights=weights, gate=50.0))(fleet, a)
+    W = np.asarray(consensus_weights(a, weights), np.float64)
+    WL = np.linalg.matrix_power(W, L)
+    om0, q0 = information(tracks, n)
+    om, q = fused_information(out, tracks, n)
+    np.testing.assert_allclose(om, np.einsum("ij,jkab->ikab", WL, om0), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(q, np.einsum("ij,jka->ika", WL, q0), rtol=1e-9, atol=1e-12)
+    assert _spread(om, q) > 1e-6  # L = 5 is far from the limit: the test is not about the limit
+
+
 def test_float32_results_stay_finite_and_positive_definite():
     rng = np.random.default_rng(6)
     n = 3
