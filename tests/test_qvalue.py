@@ -29,7 +29,6 @@ few per cent (up to about 10 % here); the sanity test only checks the order of m
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import math
 
 import _numpy_qvalue as ref
@@ -265,10 +264,6 @@ def test_reference_matches_numpy_loop(x64, case):
     np.testing.assert_allclose(np.asarray(got), want, rtol=1e-5)
 
 
-_HAS_FUSED = importlib.util.find_spec("jaxmtt.planning.fused") is not None
-
-
-@pytest.mark.skipif(not _HAS_FUSED, reason="jaxmtt/planning/fused.py does not exist yet")
 @pytest.mark.parametrize("case", CASES, ids=CASE_IDS)
 def test_fused_matches_numpy_loop(x64, case):
     sc = _case_scenario(case)
@@ -276,6 +271,24 @@ def test_fused_matches_numpy_loop(x64, case):
         jnp.asarray(TRAJS), None, plan_inputs(sc), jnp.asarray(U), sc, impl="fused"
     )
     np.testing.assert_allclose(np.asarray(got), numpy_q(sc), rtol=1e-5)
+
+
+@pytest.mark.jitted
+@pytest.mark.parametrize("case", [CASES[1], CASES[-1]], ids=[CASE_IDS[1], CASE_IDS[-1]])
+def test_fused_matches_reference_in_float32_jitted(case):
+    """The closed loop plans in float32, compiled: there the fused kernel (Woodbury covariance
+    form, one shared belief where it can) and the reference (information form per agent) must
+    still agree, to float32 rounding of sums of traces."""
+    sc = _case_scenario(case)
+    inputs = plan_inputs(sc, jnp.float32)
+    trajs, u = jnp.asarray(TRAJS, jnp.float32), jnp.asarray(U, jnp.float32)
+    q = jax.jit(q_values_from_samples, static_argnames=("scenario", "impl"))
+    fused = np.asarray(q(trajs, None, inputs, u, scenario=sc, impl="fused"))
+    refq = np.asarray(q(trajs, None, inputs, u, scenario=sc, impl="reference"))
+    assert fused.dtype == np.float32 and np.all(np.isfinite(fused))
+    np.testing.assert_allclose(fused, refq, rtol=2e-4)
+    # and both stay within float32 rounding of the float64 numpy loop
+    np.testing.assert_allclose(fused, numpy_q(sc), rtol=2e-4)
 
 
 #: Exact edge geometry (same shapes as above): candidate 1 puts agent 1 at (23, 33), exactly on
@@ -580,8 +593,7 @@ def test_tracker_fidelity_noise_free_is_close_to_information(x64):
 
 @pytest.mark.jitted
 def test_jit_q_values_matches_unjitted(x64):
-    # the planner's hot path (fused) once it exists, else the reference
-    impl = "fused" if _HAS_FUSED else "reference"
+    impl = "fused"  # the planner's hot path
     sc = make_scenario(comm_range=22.0, weights="metropolis", reward="pos_cov_trace")
     inputs = plan_inputs(sc)
     key = jax.random.key(21)
