@@ -571,9 +571,13 @@ def run_experiment(
     if memory_warning and sum(todo_n.values()):
         _warn(memory_warning)
     bar.update(sum(runs[p].resumed for p in policies))
-    for p in policies:
-        if todo_n[p]:
-            bar.message(_compile_line(scenario, p, seed, batch, workers))
+    # Compile lines: all at once when workers compile the policies side by side; one before
+    # each policy's first trial when the chunks run one after the other in this process.
+    sequential = backend == "local" and (workers == 1 or len(chunks) <= 1)
+    announce = [p for p in policies if todo_n[p]]
+    for p in announce[:1] if sequential else announce:
+        bar.message(_compile_line(scenario, p, seed, batch, 1 if sequential else workers))
+    announce = announce[1:] if sequential else []
     limit_s = None if max_hours is None else max_hours * 3600.0
     fresh_compile: dict[str, float] = {}
     results = execute(
@@ -609,6 +613,9 @@ def run_experiment(
                     left = estimate.left_s()
                     bar.message(f"estimated time left: {format_duration(left)}")
             bar.update(len(res.chunk.trials))
+            if announce and not estimate.left[p]:
+                nxt = announce.pop(0)
+                bar.message(_compile_line(scenario, nxt, seed, batch, 1))
             if limit_s is not None:
                 elapsed = time.perf_counter() - t0
                 projected = elapsed + estimate.left_s()
