@@ -174,3 +174,22 @@ def test_xla_slow_compile_banner_is_replaced_by_one_line(capfd):
 def test_config_error_for_bad_numbers_is_unchanged(parking):
     with pytest.raises(ConfigError, match="tracker.p_d"):
         _with(parking, tracker__p_d=2.0)
+
+
+def test_progress_off_a_terminal_prints_plain_lines(capsys, monkeypatch):
+    from jaxmtt.experiments.run import Progress
+
+    bar = Progress(3, "base", eta=lambda: 2.0)
+    assert not bar.tty  # pytest captures stderr: not a terminal
+    bar.message("base: compiling the trial program")
+    bar.update(0)  # nothing done yet: no line
+    bar.update(1)
+    bar.label = "greedy"
+    bar.update(1)  # within Progress.every of the last line: no line
+    bar.update(1)  # the end: always a line
+    err = capsys.readouterr().err
+    assert "\r" not in err and "\033" not in err
+    lines = err.splitlines()
+    assert lines[0] == "base: compiling the trial program"
+    assert lines[1].startswith("base: 1/3 trials") and "ETA 2.0 s" in lines[1]
+    assert lines[2].startswith("greedy: 3/3 trials") and len(lines) == 3
