@@ -162,7 +162,9 @@ def test_merge_refuses_mixed_configurations_and_report_writes_table(
     mean_all = float(cells[2].split("±")[0])
     assert mean_all == pytest.approx(summary["policies"]["base"]["ospa_overall_mean"], abs=0.006)
     assert "Machine:" in text and "JAX " in text and "Total wall time" in text
-    assert cells[4] == "n/a"  # "all held, t > 20 s" of a 4-epoch run
+    # a 4-epoch run ends before the parking hand-off window: no window column by default
+    assert "t = 15" not in text
+    assert cells[3] == "n/a"  # "all held, t > 20 s" of a 4-epoch run
     # "all held" after t = 2 s, against a loop over the trial files
     from jaxmtt.experiments.report import held_fractions
     from jaxmtt.experiments.results import load_results
