@@ -7,8 +7,10 @@ after t = 20 s in which every existing target is within 10 m of some agent's con
 (:mod:`jaxmtt.metrics.held`), with its interval over trials; compute time per trial and per
 epoch; and
 the planning time per decision, estimated as the policy's time per epoch minus the base policy's
-(the base policy does the same sensing, tracking and consensus without planning). Then the total
-wall time, the machine and the JAX devices.
+(the base policy does the same sensing, tracking and consensus without planning). Then a table of
+tracking metrics (GOSPA with its localisation / missed / false parts beside OSPA, label switches
+and fragmentations; :mod:`.tracking_report`), the total wall time, the machine and the JAX
+devices.
 """
 
 from __future__ import annotations
@@ -197,6 +199,7 @@ def report_markdown(results: Results, window: tuple[float, float] = HANDOFF_WIND
                 f"| {p} | {n} | {_fmt_ci(*mean_ci95(d_all)) if n else 'n/a'} | "
                 f"{_fmt_ci(*mean_ci95(d_win)) if n and d_win.size else 'n/a'} |"
             )
+    lines += tracking_section(results)
     machine = _as_dict(s.get("machine"))
     ex = _as_dict(s.get("execution"))
     lines += [
@@ -215,6 +218,13 @@ def report_markdown(results: Results, window: tuple[float, float] = HANDOFF_WIND
         f"- jaxmtt {s.get('jaxmtt_version', '?')}",
     ]
     return "\n".join(lines) + "\n"
+
+
+def tracking_section(results: Results) -> list[str]:
+    """GOSPA with its parts, OSPA, label switches and fragmentations (:mod:`.tracking_report`)."""
+    from jaxmtt.experiments.tracking_report import tracking_markdown
+
+    return tracking_markdown(results)
 
 
 def _as_dict(v: Any) -> dict[str, Any]:
@@ -273,7 +283,8 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> None:
         description="Summarise a results directory (from `jaxmtt run --out DIR` or `jaxmtt "
         "merge`): per policy the mean fleet OSPA over all epochs and over t = 15..35 s with 95% "
         "confidence intervals, time per trial, per epoch and per decision, compile time, trials; "
-        "then the total wall time, the machine and the JAX devices. Printed as Markdown and "
+        "GOSPA with its localisation / missed / false parts beside OSPA, label switches and "
+        "fragmentations per trial (docs/metrics.md); then the total wall time, the machine and the JAX devices. Printed as Markdown and "
         "written to DIR/report.md.",
     )
     p.add_argument("dir", metavar="DIR", help="results directory")
