@@ -284,8 +284,8 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> None:
         "merge`): per policy the mean fleet OSPA over all epochs and over t = 15..35 s with 95% "
         "confidence intervals, time per trial, per epoch and per decision, compile time, trials; "
         "GOSPA with its localisation / missed / false parts beside OSPA, label switches and "
-        "fragmentations per trial (docs/metrics.md); then the total wall time, the machine and the JAX devices. Printed as Markdown and "
-        "written to DIR/report.md.",
+        "fragmentations per trial (docs/metrics.md); then the total wall time, the machine and "
+        "the JAX devices. Printed as Markdown and written to DIR/report.md.",
     )
     p.add_argument("dir", metavar="DIR", help="results directory")
     p.add_argument("--out", default=None, help="where to write the report (default: DIR/report.md)")
