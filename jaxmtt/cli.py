@@ -23,6 +23,7 @@ import warnings
 from collections.abc import Callable, Sequence
 
 from jaxmtt.config import ScenarioError, ScenarioWarning
+from jaxmtt.experiments.export import add_export_parser
 from jaxmtt.experiments.merge import add_merge_parser
 from jaxmtt.experiments.report import add_report_parser
 from jaxmtt.experiments.run import add_run_parser
@@ -154,6 +155,7 @@ COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_merge_parser,
     add_report_parser,
     add_plot_parser,
+    add_export_parser,
     add_verify_parser,
 ]
 

@@ -9,6 +9,8 @@ Files written to ``--out`` (default ``DIR/figures``), one per format for the fig
 * ``scenario.<fmt>``: the map, vegetation, initial FoVs and the chosen trial's truth (fig. 1);
 * ``trial_<policy>_<trial>.<fmt>``: the chosen trial (fig. 2);
 * ``ospa.<fmt>``: fleet OSPA over time of every policy in DIR (fig. 3);
+* ``metrics.<fmt>``: OSPA beside GOSPA and its missed / false parts, every policy;
+* ``ospa_uavs_<policy>.<fmt>``: the chosen policy's OSPA of each UAV's picture;
 * ``trial_<policy>_<trial>.gif``: the chosen trial, one frame per epoch (unless ``--no-gif``).
 """
 
@@ -16,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+from jaxmtt.cli_help import HelpFormatter, examples
 
 #: Policies tried, in order, when ``--policy`` is not given (the best planner first).
 DEFAULT_POLICY_ORDER = ("agent-by-agent", "all-at-once", "greedy", "base")
@@ -123,6 +127,13 @@ def plot_command(args: argparse.Namespace) -> int:
     fig = figures.ospa_figure(results, handoff=handoff)
     written += figures.save_figure(fig, out / "ospa", formats, dpi=args.dpi)
 
+    from jaxmtt.plots import metrics_figures
+
+    fig = metrics_figures.metrics_figure(results, handoff=handoff)
+    written += figures.save_figure(fig, out / "metrics", formats, dpi=args.dpi)
+    fig = metrics_figures.agent_ospa_figure(results, policy, handoff=handoff)
+    written += figures.save_figure(fig, out / f"ospa_uavs_{policy}", formats, dpi=args.dpi)
+
     if not args.no_gif:
         written.append(
             figures.animate_trial(
@@ -146,9 +157,17 @@ def add_plot_parser(subparsers: argparse._SubParsersAction) -> None:
         help="draw the paper's figures and a trial GIF from a results directory",
         description="Draw the figures of a results directory written by `jaxmtt run --out DIR`: "
         "the scenario (paper fig. 1), one trial's UAV paths, FoVs and tracks (fig. 2), the fleet "
-        "OSPA over time of every policy with 95% confidence bands (fig. 3), and an animated GIF "
-        "of the trial (one frame per epoch). For the parking-lot scenarios the OSPA figure shades "
-        "the paper's target hand-off window, t = 15-35 s. The paths written are printed.",
+        "OSPA over time of every policy with 95% confidence bands (fig. 3), OSPA beside GOSPA "
+        "and its missed / false parts (metrics), the chosen policy's OSPA per UAV "
+        "(ospa_uavs_<policy>), and an animated GIF of the trial (one frame per epoch). For the "
+        "parking-lot scenarios the OSPA figures shade the paper's target hand-off window, "
+        "t = 15-35 s. The paths written are printed.",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            "jaxmtt plot runs/paper                      # every figure, DIR/figures",
+            "jaxmtt plot runs/paper --policy base --trial 3 --formats png --no-gif",
+            "jaxmtt plot runs/paper --out figs --formats svg --dpi 300",
+        ),
     )
     p.add_argument("dir", metavar="DIR", help="results directory (from `jaxmtt run --out DIR`)")
     p.add_argument(

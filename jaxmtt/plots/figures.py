@@ -555,8 +555,8 @@ def ospa_figure(
         ax.axvspan(
             handoff[0],
             min(handoff[1], t_max),
-            facecolor="0.92",
-            edgecolor="0.55",
+            facecolor="#fdf0d5",  # warm, so that the base policy's grey band stays apart
+            edgecolor="#b07c1f",
             linestyle=(0, (2, 2)),
             linewidth=0.8,
             zorder=0,

@@ -1,0 +1,161 @@
+"""``jaxmtt export DIR``: truth, UAV paths and track tables of a results directory as CSV.
+
+For other tools (Stone Soup, MATLAB, pandas, a spreadsheet). Three files, one row per
+(policy, trial, time, ...), with a header line; times in seconds, positions in metres:
+
+* ``truth.csv`` — ``policy, trial, time_s, target, exists, x, y, vx, vy``: every target at every
+  sensing instant (``target`` from 1);
+* ``uavs.csv`` — ``policy, trial, time_s, uav, x, y``: every UAV at every sensing instant
+  (``uav`` from 1, as in the figures; UAV ``u`` is index ``u - 1`` in the arrays);
+* ``tracks.csv`` — ``policy, trial, epoch, time_s, uav, slot, label, status, x, y, vx, vy,
+  var_x, var_y, cov_xy``: every non-empty slot of every UAV's track table at the end of each
+  epoch (``epoch`` from 1, ending at ``time_s = epoch * period``; ``status`` is ``tentative``
+  or ``confirmed``; ``slot`` is the 0-based table index, ``label`` the fleet-unique track label).
+
+Numbers are written with 7 significant digits (the trial files are float32).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+from pathlib import Path
+
+import numpy as np
+
+from jaxmtt.cli_help import HelpFormatter, examples
+from jaxmtt.experiments.storage import write_bytes
+
+_STATUS = {1: "tentative", 2: "confirmed"}
+
+TRUTH_COLUMNS = ("policy", "trial", "time_s", "target", "exists", "x", "y", "vx", "vy")
+UAV_COLUMNS = ("policy", "trial", "time_s", "uav", "x", "y")
+TRACK_COLUMNS = (
+    "policy", "trial", "epoch", "time_s", "uav", "slot", "label", "status",
+    "x", "y", "vx", "vy", "var_x", "var_y", "cov_xy",
+)  # fmt: skip
+
+
+def _g(v: float) -> str:
+    return f"{float(v):.7g}"
+
+
+def export_csv(
+    root: str | Path,
+    out: str | Path | None = None,
+    *,
+    policies: list[str] | None = None,
+    trials: list[int] | None = None,
+) -> list[Path]:
+    """Write ``truth.csv``, ``uavs.csv`` and ``tracks.csv`` of a results directory.
+
+    Args:
+        root: A results directory (every trial file is checked against its manifest).
+        out: Folder for the files (default: ``root/export``).
+        policies: Policies to export (default: all with finished trials).
+        trials: Trial indices to export (default: all finished ones of each policy).
+
+    Returns:
+        The three paths written.
+
+    Raises:
+        ValueError: Not a results directory, a damaged file, or an unknown policy or trial.
+    """
+    from jaxmtt.experiments.results import _ranges, load_results
+
+    results = load_results(root)
+    names = policies or results.policies
+    unknown = [p for p in names if p not in results.policies]
+    if unknown:
+        raise ValueError(
+            f"--policy {','.join(unknown)}: not in {results.root} (choose from "
+            f"{', '.join(results.policies) or 'none: no finished trials'})"
+        )
+    sim = results.scenario.sim
+    dt, steps = sim.dt, sim.steps_per_epoch
+    bufs = {name: io.StringIO() for name in ("truth", "uavs", "tracks")}
+    writers = {k: csv.writer(b, lineterminator="\n") for k, b in bufs.items()}
+    writers["truth"].writerow(TRUTH_COLUMNS)
+    writers["uavs"].writerow(UAV_COLUMNS)
+    writers["tracks"].writerow(TRACK_COLUMNS)
+    for p in names:
+        have = results.trial_ids(p)
+        ids = have if trials is None else trials
+        missing = [k for k in ids if k not in have]
+        if missing:
+            raise ValueError(
+                f"--trial {_ranges(missing)}: policy {p!r} has no such trial in {results.root} "
+                f"(finished: {_ranges(have)})"
+            )
+        for k in ids:
+            a = results.trial(p, k)
+            tp, tv, tx = a["truth_pos"], a["truth_vel"], a["truth_exists"]
+            for s in range(tp.shape[0]):
+                t = _g(s * dt)
+                for j in range(tp.shape[1]):
+                    writers["truth"].writerow(
+                        [p, k, t, j + 1, int(tx[s, j]), *map(_g, tp[s, j]), *map(_g, tv[s, j])]
+                    )
+                for i in range(a["agent_pos"].shape[1]):
+                    writers["uavs"].writerow([p, k, t, i + 1, *map(_g, a["agent_pos"][s, i])])
+            mean, cov = a["tracks_mean"], a["tracks_cov"]
+            status, label = a["tracks_status"], a["tracks_label"]
+            for e, i, slot in zip(*np.nonzero(status > 0), strict=True):
+                c = cov[e, i, slot]
+                writers["tracks"].writerow(
+                    [p, k, e + 1, _g((e + 1) * steps * dt), i + 1, slot, label[e, i, slot],
+                     _STATUS.get(int(status[e, i, slot]), str(status[e, i, slot])),
+                     *map(_g, mean[e, i, slot]), _g(c[0, 0]), _g(c[1, 1]), _g(c[0, 1])]
+                )  # fmt: skip
+    folder = Path(out) if out is not None else results.root / "export"
+    paths = []
+    for name, buf in bufs.items():
+        path = folder / f"{name}.csv"
+        write_bytes(path, buf.getvalue().encode())
+        paths.append(path)
+    return paths
+
+
+def export_command(args: argparse.Namespace) -> int:
+    """Handler of ``jaxmtt export``."""
+    policies = [p.strip() for p in args.policy.split(",") if p.strip()] if args.policy else None
+    trials = None
+    if args.trial is not None:
+        try:
+            trials = sorted({int(t) for t in args.trial.split(",") if t.strip()})
+        except ValueError:
+            raise ValueError(f"--trial {args.trial!r}: expected comma-separated indices") from None
+    for path in export_csv(args.dir, args.out, policies=policies, trials=trials):
+        print(path)
+    return 0
+
+
+def add_export_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``jaxmtt export``."""
+    p = subparsers.add_parser(
+        "export",
+        help="write the truth, UAV paths and track tables of a results directory as CSV",
+        description="Write three CSV files for other tools: truth.csv (every target at every "
+        "sensing instant), uavs.csv (every UAV at every sensing instant) and tracks.csv (every "
+        "non-empty track slot of every UAV at the end of each epoch: label, status, mean, "
+        "position variances). One row per time, UAV (numbered from 1) and track. Columns: "
+        "docs/metrics.md, 'Export'.",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            "jaxmtt export runs/paper                     # all policies and trials -> DIR/export",
+            "jaxmtt export runs/paper --policy base --trial 0,1 --out csv",
+        ),
+    )
+    p.add_argument("dir", metavar="DIR", help="results directory (from `jaxmtt run --out DIR`)")
+    p.add_argument("--out", default=None, help="folder for the CSV files (default: DIR/export)")
+    p.add_argument(
+        "--policy", default=None, help="comma-separated policies to export (default: all)"
+    )
+    p.add_argument(
+        "--trial",
+        default=None,
+        metavar="K[,K...]",
+        help="comma-separated trial indices to export (default: every finished trial)",
+    )
+    p.set_defaults(handler=export_command)
