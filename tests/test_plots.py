@@ -192,7 +192,7 @@ def test_plot_command_writes_every_figure(results_dir, tmp_path, capsys):
     out = tmp_path / "figs"
     assert main(["plot", str(results_dir), "--out", str(out), "--dpi", "60"]) == 0
     printed = capsys.readouterr().out.split()
-    names = {"scenario", "ospa", "trial_base_00000"}
+    names = {"scenario", "ospa", "trial_base_00000", "metrics", "ospa_uavs_base"}
     expected = {f"{n}.{f}" for n in names for f in ("png", "pdf")} | {"trial_base_00000.gif"}
     assert {p.split("/")[-1] for p in printed} == expected
     assert {p.name for p in out.iterdir()} == expected
@@ -206,7 +206,13 @@ def test_plot_command_writes_every_figure(results_dir, tmp_path, capsys):
     args = ["plot", str(results_dir), "--trial", "1", "--formats", "png", "--no-gif"]
     assert main([*args, "--policy", "base"]) == 0
     got = {p.name for p in (results_dir / "figures").iterdir()}
-    assert got == {"scenario.png", "ospa.png", "trial_base_00001.png"}
+    assert got == {
+        "scenario.png",
+        "ospa.png",
+        "trial_base_00001.png",
+        "metrics.png",
+        "ospa_uavs_base.png",
+    }
 
 
 @pytest.mark.parametrize(
@@ -258,3 +264,73 @@ def test_plot_cli_module_imports_neither_matplotlib_nor_jax():
         "sys.exit(f'imported {bad}' if bad else 0)"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_metrics_figures_show_ospa_beside_gospa_and_per_uav_ospa(results):
+    from jaxmtt.experiments.tracking_report import tracking_series
+    from jaxmtt.plots.metrics_figures import agent_ospa_figure, metrics_figure
+
+    fig = metrics_figure(results, handoff=(2.0, 4.0))
+    axes = fig.axes
+    assert len(axes) == 4
+    ref = results.ospa_fleet("base").mean(axis=0)
+    (ospa_line,) = _by_gid(axes[0], "ospa-base", kind=type(axes[0].get_lines()[0]))
+    # the numpy OSPA of the metrics module equals the OSPA the trial stored (JAX auction)
+    assert np.allclose(ospa_line.get_ydata(), ref, atol=1e-4)
+    series = tracking_series(results, "base")
+    (g,) = [ln for ln in axes[1].get_lines() if ln.get_gid() == "gospa-base"]
+    assert np.allclose(g.get_ydata(), series["gospa"].mean(axis=0))
+    # GOSPA^2 >= (c^2 / 2) (missed + false) on every trial and epoch
+    card = 40.0**2 / 2 * (series["missed"] + series["false"])
+    assert np.all(series["gospa"] ** 2 >= card - 1e-6) and series["gospa"].max() > 0
+    for ax in axes:
+        x0, x1 = ax.get_xlim()
+        assert x0 == 0.0 and x1 == EPOCHS * 1.0
+        assert len(_by_gid(ax, "handoff")) == 1
+    fig = agent_ospa_figure(results, "base")
+    (ax,) = fig.axes
+    n = results.scenario.n_agents
+    uav = [ln for ln in ax.get_lines() if (ln.get_gid() or "").startswith("ospa-uav")]
+    assert [ln.get_label() for ln in uav] == [f"UAV {i + 1}" for i in range(n)]
+    (fleet,) = [ln for ln in ax.get_lines() if ln.get_gid() == "ospa-fleet"]
+    assert np.allclose(fleet.get_ydata(), ref, atol=1e-5)  # the fleet = the mean of the UAVs
+    with pytest.raises(ValueError, match="greedy"):
+        agent_ospa_figure(results, "greedy")
+
+
+def test_export_writes_truth_uavs_and_tracks(results, results_dir, tmp_path, capsys):
+    import csv
+
+    out = tmp_path / "csv"
+    assert main(["export", str(results_dir), "--out", str(out), "--trial", "1"]) == 0
+    assert {p.split("/")[-1] for p in capsys.readouterr().out.split()} == {
+        "truth.csv",
+        "uavs.csv",
+        "tracks.csv",
+    }
+    trial = results.trial("base", 1)
+    with open(out / "tracks.csv") as f:
+        rows = list(csv.DictReader(f))
+    status = trial["tracks_status"]
+    assert len(rows) == int(np.sum(status > 0))  # one row per non-empty slot, UAV, epoch
+    r = rows[-1]
+    e, i, s = int(r["epoch"]) - 1, int(r["uav"]) - 1, int(r["slot"])
+    assert r["status"] == {1: "tentative", 2: "confirmed"}[int(status[e, i, s])]
+    assert np.allclose([float(r["x"]), float(r["var_y"])],
+                       [trial["tracks_mean"][e, i, s, 0], trial["tracks_cov"][e, i, s, 1, 1]],
+                       rtol=1e-6)  # fmt: skip
+    assert float(r["time_s"]) == pytest.approx((e + 1) * results.scenario.sim.period)
+    with open(out / "truth.csv") as f:
+        truth = list(csv.DictReader(f))
+    S, K = trial["truth_exists"].shape
+    assert len(truth) == S * K and {int(t["trial"]) for t in truth} == {1}
+    last = truth[-1]
+    assert int(last["target"]) == K and float(last["y"]) == pytest.approx(
+        float(trial["truth_pos"][-1, -1, 1]), rel=1e-6
+    )
+    with open(out / "uavs.csv") as f:
+        assert sum(1 for _ in f) == 1 + S * results.scenario.n_agents
+    assert main(["export", str(results_dir), "--policy", "greedy"]) == 2
+    assert "greedy" in capsys.readouterr().err
+    assert main(["export", str(results_dir), "--trial", "7"]) == 2
+    assert "--trial 7" in capsys.readouterr().err
