@@ -21,3 +21,8 @@ class HelpFormatter(argparse.HelpFormatter):
 def examples(*lines: str) -> str:
     """An epilog listing example command lines (``# ...`` lines are comments)."""
     return "examples:\n" + "\n".join(f"  {line}" for line in lines)
+
+
+#: The built-in policies, for help texts (``jaxmtt --help`` imports no JAX, so not taken from
+#: :data:`jaxmtt.planning.policies.POLICY_NAMES`; a test keeps the two equal).
+POLICY_NAMES_HELP = ("base", "greedy", "agent-by-agent", "all-at-once")

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from jaxmtt.cli_help import POLICY_NAMES_HELP, HelpFormatter, examples
 from jaxmtt.experiments.executor import (  # noqa: F401 - result_arrays, trial_function re-exported
     TimeLimitExceeded,
     default_workers,
@@ -752,14 +753,19 @@ def _claim_directory(
 
 
 def _parse_policies(text: str) -> list[str]:
-    from jaxmtt.planning.policies import POLICY_NAMES
+    from jaxmtt.planning.policies import POLICY_NAMES, resolve_policy
 
     names = [p.strip() for p in text.split(",") if p.strip()]
-    bad = [p for p in names if p not in POLICY_NAMES]
-    if not names or bad:
+    if not names:
         raise ValueError(
-            f"--policy {text!r}: choose a comma-separated list of {list(POLICY_NAMES)}"
+            f"--policy {text!r}: choose a comma-separated list of {list(POLICY_NAMES)} or "
+            "'package.module:function' paths"
         )
+    for name in names:  # a custom policy's import path is checked here, before any compile
+        try:
+            resolve_policy(name)
+        except ValueError as exc:
+            raise ValueError(f"--policy {text!r}: {exc}") from None
     return names
 
 
@@ -853,8 +859,19 @@ def add_run_parser(subparsers) -> None:
         "--backend. Every trial file's SHA-256 is recorded in OUT/manifest.jsonl; on a resume a "
         "file that does not match (or is not a regular file) is moved to OUT/damaged/ and "
         "recomputed. Before computing, one line gives the run's size; after the first trial of "
-        "each policy, an estimate of the time left. Example (the paper's experiment): jaxmtt run "
-        "--policy base,greedy,agent-by-agent,all-at-once --trials 50 --out runs/paper",
+        "each policy, an estimate of the time left.",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            "# the paper's experiment",
+            "jaxmtt run --policy base,greedy,agent-by-agent,all-at-once --trials 50 --out paper",
+            "# a quick look: 2 trials of 10 epochs, then the report and the figures",
+            "jaxmtt run --policy base,greedy --trials 2 --epochs 10 --out runs/quick",
+            "jaxmtt report runs/quick && jaxmtt plot runs/quick",
+            "# a custom policy (a function in mypkg/policies.py on PYTHONPATH; docs/extending.md)",
+            "jaxmtt run --policy base,mypkg.policies:fly_east --trials 5 --out runs/mine",
+            "# a cluster job array: shard 3 of 8, then merge",
+            "jaxmtt run --policy agent-by-agent --trials 200 --shard 3/8 --out runs/s3",
+        ),
     )
     p.add_argument(
         "--scenario",
@@ -864,7 +881,9 @@ def add_run_parser(subparsers) -> None:
     p.add_argument(
         "--policy",
         default="base",
-        help="policy, or comma-separated policies, to run (default: base)",
+        help="policy, or comma-separated policies, to run (default: base): "
+        f"{', '.join(POLICY_NAMES_HELP)}, or a custom policy as package.module:function "
+        "(a decision function or a factory of one, importable here; docs/extending.md)",
     )
     p.add_argument(
         "--trials",

@@ -39,7 +39,7 @@ def verify_directory(root: str | Path, *, record: bool = False) -> tuple[int, li
             file is named).
     """
     from jaxmtt.experiments.executor import layout_problem, trial_layout
-    from jaxmtt.planning.policies import POLICY_NAMES
+    from jaxmtt.planning.policies import resolve_policy
 
     results = load_results(root, verify=False)
     root = results.root
@@ -53,7 +53,9 @@ def verify_directory(root: str | Path, *, record: bool = False) -> tuple[int, li
                 ok += 1
                 continue
             if record and data is not None and why.startswith("not recorded"):
-                if p not in POLICY_NAMES:
+                try:
+                    resolve_policy(p)  # built in, registered or an importable module:function
+                except ValueError:
                     problems.append(f"{path}: {why}, and {p!r} is not a known policy")
                     continue
                 try:

@@ -23,6 +23,9 @@ the base-policy heading, see ``docs/de.md``).
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import inspect
+from collections.abc import Callable
 from functools import partial
 from typing import TYPE_CHECKING
 
@@ -33,7 +36,7 @@ from jaxmtt.fleet import FleetParams, FleetState, Policy
 from jaxmtt.planning import de
 from jaxmtt.planning.base_policy import base_policy, coverage_velocity, info_traces
 from jaxmtt.planning.belief import Belief, belief_from_table
-from jaxmtt.planning.qvalue import PlanInputs, draw_samples, q_values_from_samples
+from jaxmtt.planning.qvalue import PlanInputs, RewardFn, draw_samples, q_values_from_samples
 from jaxmtt.types import CONFIRMED
 
 if TYPE_CHECKING:
@@ -91,12 +94,29 @@ def planning_belief(table, max_tracks: int) -> Belief:
     return Belief(b.mean[order], b.cov[order], b.valid[order])
 
 
+def plan_inputs(
+    state: FleetState, params: FleetParams, scenario: Scenario, agent: int = 0
+) -> PlanInputs:
+    """The inputs of agent ``agent``'s Q-value at a decision, as the rollout policies build them.
+
+    Its planning belief (:func:`planning_belief` of its post-consensus table, at most
+    ``planner.belief_tracks`` confirmed tracks), every agent's position and the fleet
+    parameters. ``all-at-once`` plans on agent 0's.
+    """
+    table = jax.tree.map(lambda a: a[agent], state.tables)
+    belief = planning_belief(table, scenario.planner.belief_tracks)
+    return PlanInputs(belief, state.agents.pos, params)
+
+
 def _heading_of(v):
     return jnp.arctan2(v[..., 1], v[..., 0])
 
 
-def optimise_agents(key, state, params, scenario, base_u):
+def optimise_agents(key, state, params, scenario, base_u, *, reward: RewardFn | None = None):
     """Algorithm 1: optimise each agent's action in turn, the others fixed.
+
+    ``reward``: a custom planner reward (:data:`jaxmtt.planning.qvalue.RewardFn`) instead of
+    ``planner.reward``.
 
     Returns:
         ``(u, q_before, q_after)``: the joint action, and for each agent ``i`` the Q-value (on
@@ -122,7 +142,7 @@ def optimise_agents(key, state, params, scenario, base_u):
         def fitness(pop):
             v = de.polar_to_velocity(pop)[:, 0, :]  # [P, 2]
             U = jnp.broadcast_to(u, (pop.shape[0], n, 2)).at[:, i, :].set(v)
-            return q_values_from_samples(trajs, scan_keys, inputs, U, scenario)
+            return q_values_from_samples(trajs, scan_keys, inputs, U, scenario, reward=reward)
 
         seed = de.velocity_to_polar(u[i][None], heading_center=center)[None, :]
         res = de.maximize(k_de, fitness, lower, upper, settings, seeds=seed)
@@ -137,8 +157,18 @@ def _base_actions(scenario, state, params):
     return base_policy_decide(scenario)(None, state, params)
 
 
-def agent_by_agent_decide(scenario: Scenario, *, horizon: int | None = None) -> Policy:
-    """The paper's agent-by-agent rollout (Algorithm 1), horizon ``planner.horizon``."""
+def agent_by_agent_decide(
+    scenario: Scenario, *, horizon: int | None = None, reward: RewardFn | None = None
+) -> Policy:
+    """The paper's agent-by-agent rollout (Algorithm 1), horizon ``planner.horizon``.
+
+    Args:
+        scenario: The scenario (static).
+        horizon: Override of ``planner.horizon`` (1: the greedy baseline).
+        reward: A custom reward of one imagined step (:data:`jaxmtt.planning.qvalue.RewardFn`)
+            instead of ``planner.reward``; it runs on the reference Q-value (slower than the
+            fused kernel of the built-in rewards). See ``docs/extending.md``.
+    """
     sc = scenario
     if horizon is not None:
         sc = dataclasses.replace(
@@ -147,7 +177,7 @@ def agent_by_agent_decide(scenario: Scenario, *, horizon: int | None = None) -> 
 
     def decide(key: jax.Array, state: FleetState, params: FleetParams) -> jax.Array:
         base_u = _base_actions(sc, state, params)
-        return optimise_agents(key, state, params, sc, base_u)[0]
+        return optimise_agents(key, state, params, sc, base_u, reward=reward)[0]
 
     return decide
 
@@ -157,8 +187,11 @@ def greedy_decide(scenario: Scenario) -> Policy:
     return agent_by_agent_decide(scenario, horizon=1)
 
 
-def all_at_once_decide(scenario: Scenario) -> Policy:
-    """Centralised rollout: one DE over the joint action of all agents, on agent 0's belief."""
+def all_at_once_decide(scenario: Scenario, *, reward: RewardFn | None = None) -> Policy:
+    """Centralised rollout: one DE over the joint action of all agents, on agent 0's belief.
+
+    ``reward``: as in :func:`agent_by_agent_decide`.
+    """
     pl = scenario.planner
     n = len(scenario.agents)
     population = pl.all_at_once_population_per_dim * 2 * n
@@ -178,7 +211,7 @@ def all_at_once_decide(scenario: Scenario) -> Policy:
 
         def fitness(pop):
             return q_values_from_samples(
-                trajs, scan_keys, inputs, de.polar_to_velocity(pop), scenario
+                trajs, scan_keys, inputs, de.polar_to_velocity(pop), scenario, reward=reward
             )
 
         seed = de.velocity_to_polar(base_u, heading_center=center)[None, :]
@@ -196,21 +229,115 @@ _POLICIES = {
     "all-at-once": all_at_once_decide,
 }
 
-#: Names accepted by :func:`make_policy`.
+#: Names accepted by :func:`make_policy` besides registered names and ``module:function`` paths.
 POLICY_NAMES = tuple(_POLICIES)
+
+#: Policies added in this process by :func:`register_policy` (name -> function).
+_REGISTERED: dict[str, Callable] = {}
+
+
+def register_policy(name: str, fn: Callable) -> None:
+    """Make ``fn`` a policy called ``name`` in this process (``make_policy``, ``run_experiment``).
+
+    ``fn`` is a policy factory ``fn(scenario) -> decide`` or a decision function
+    ``decide(key, state, params) -> velocities [n, 2]`` itself (see :func:`resolve_policy`). The
+    registry lives in this process only: worker processes (``workers > 1``) do not see it, so
+    there give the policy as a ``module:function`` import path instead.
+
+    Raises:
+        ValueError: ``name`` is empty, contains a path separator or a comma, or is a built-in
+            policy name; ``fn`` is not callable.
+    """
+    if not name or any(ch in name for ch in "/\\,") or name.strip() != name:
+        raise ValueError(f"policy name {name!r}: use a non-empty name without '/', '\\' or ','")
+    if name in _POLICIES:
+        raise ValueError(f"policy name {name!r} is built in: choose another name")
+    if not callable(fn):
+        raise ValueError(f"policy {name!r}: {fn!r} is not callable")
+    _REGISTERED[name] = fn
+
+
+def _import_path(name: str) -> Callable:
+    """The object named by ``"package.module:attribute"`` (imported)."""
+    module, _, attr = name.partition(":")
+    if not module or not attr:
+        raise ValueError(f"policy {name!r}: an import path is 'package.module:function'")
+    try:
+        obj = importlib.import_module(module)
+    except ImportError as exc:
+        raise ValueError(
+            f"policy {name!r}: cannot import module {module!r} ({exc}); is it on PYTHONPATH?"
+        ) from None
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise ValueError(f"policy {name!r}: module {module!r} has no attribute {attr!r}")
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise ValueError(f"policy {name!r}: {attr!r} is not callable")
+    return obj
+
+
+def _is_decision_function(fn: Callable) -> bool:
+    """Whether ``fn`` takes ``(key, state, params)`` (else it is a factory of ``(scenario)``)."""
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):
+        return False
+    positional = [
+        p
+        for p in sig.parameters.values()
+        if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) and p.default is p.empty
+    ]
+    return len(positional) >= 3
+
+
+def resolve_policy(name: str) -> Callable:
+    """The function behind a policy name: built in, registered, or ``module:function``.
+
+    A custom policy is either
+
+    * a **decision function** ``decide(key, state, params) -> velocities [n, 2]`` (three
+      required positional parameters): ``key`` a PRNG key, ``state`` the
+      :class:`~jaxmtt.fleet.FleetState` at the start of the epoch, ``params`` the
+      :class:`~jaxmtt.fleet.FleetParams`; the velocities are clipped to ``v_max``; or
+    * a **factory** ``make(scenario) -> decide`` (one required parameter), called once per
+      scenario, for policies that need the configuration.
+
+    Both are traced inside the jitted trial (pure JAX, no Python side effects per epoch).
+
+    Raises:
+        ValueError: An unknown name, or an import path that does not resolve.
+    """
+    if name in _POLICIES:
+        return _POLICIES[name]
+    if name in _REGISTERED:
+        return _REGISTERED[name]
+    if ":" in name:
+        return _import_path(name)
+    raise ValueError(
+        f"policy = {name!r} is not known: choose from {list(POLICY_NAMES)}"
+        + (f", the registered {sorted(_REGISTERED)}" if _REGISTERED else "")
+        + ", or give a custom one as 'package.module:function' (docs/extending.md)"
+    )
 
 
 def make_policy(name: str, scenario: Scenario) -> Policy:
     """The decision function called ``name`` for ``scenario``.
 
+    ``name`` is a built-in policy (:data:`POLICY_NAMES`), a name given to
+    :func:`register_policy`, or an import path ``"package.module:function"`` of a decision
+    function or factory (:func:`resolve_policy`); results carry the name as given.
+
     Raises:
-        ValueError: For an unknown name (the message lists the known ones), or a planner
-            setting that cannot be used yet (:func:`jaxmtt.config.check_fidelity_usable`).
+        ValueError: For an unknown name (the message lists the known ones), an import path that
+            does not resolve, or a planner setting that cannot be used yet
+            (:func:`jaxmtt.config.check_fidelity_usable`).
     """
     from jaxmtt.config import check_fidelity_usable
 
-    if name not in _POLICIES:
-        raise ValueError(f"policy = {name!r} is not known: choose from {list(POLICY_NAMES)}")
-    if name != "base":
-        check_fidelity_usable(scenario.planner)
-    return _POLICIES[name](scenario)
+    fn = resolve_policy(name)
+    if name in _POLICIES:
+        if name != "base":
+            check_fidelity_usable(scenario.planner)
+        return fn(scenario)
+    return fn if _is_decision_function(fn) else fn(scenario)

@@ -17,6 +17,7 @@ all samples; jit it (or a function around it) at the call site.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import partial
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -91,6 +92,24 @@ def _reward(
     return jnp.mean(jnp.sum(jnp.where(counted, per, 0.0), axis=-1))
 
 
+#: A custom planner reward: ``reward(omega, cov, counted) -> scalar`` for one imagined step, with
+#: every agent's information matrices ``omega [n, T, 4, 4]`` and covariances ``cov [n, T, 4, 4]``
+#: of the belief's tracks after the step's consensus, and ``counted [n, T]`` the tracks that count
+#: (valid belief tracks; confirmed ones in the ``tracker`` fidelity). The built-in rewards are
+#: ``mean over agents of sum over counted tracks`` of ``tr(omega)`` (``info_trace``) or
+#: ``-tr(P_pos)`` (``pos_cov_trace``). See ``docs/extending.md``.
+RewardFn = Callable[[jax.Array, jax.Array, jax.Array], jax.Array]
+
+
+def _step_reward(omega, counted, kind: str, reward: RewardFn | None, cov=None):
+    """The built-in reward ``kind``, or the custom ``reward`` when one is given."""
+    if reward is None:
+        return _reward(omega, counted, kind, cov=cov)
+    if cov is None:
+        cov = jax.vmap(jax.vmap(psd_inv))(omega)
+    return jnp.asarray(reward(omega, cov, counted), omega.dtype).reshape(())
+
+
 def terminal_cost(
     y: Float[Array, "T 2"],
     visible: Bool[Array, " T"],
@@ -120,6 +139,8 @@ def rollout_reference(
     traj: Float[Array, "K1 T 4"],
     inputs: PlanInputs,
     scenario: Scenario,
+    *,
+    reward: RewardFn | None = None,
 ) -> Float[Array, ""]:
     """Sum of rewards of one imagined rollout, ``information`` fidelity (reference maths).
 
@@ -186,7 +207,8 @@ def rollout_reference(
             A = consensus_matrix(pos, cs.comm_range, cs.weights, cs.iterations)
             omega = symmetrize(jnp.einsum("ij,jtab->itab", A, omega))
             q = jnp.einsum("ij,jta->ita", A, q)
-        return (pos, omega, q, act), _reward(omega, valid[None, :], pl.reward)
+        counted = jnp.broadcast_to(valid[None, :], omega.shape[:2])
+        return (pos, omega, q, act), _step_reward(omega, counted, pl.reward, reward)
 
     act0 = jnp.zeros_like(first_action)
     (pos, omega, _, _), rewards = jax.lax.scan(
@@ -220,6 +242,8 @@ def rollout_tracker(
     key: Array,
     inputs: PlanInputs,
     scenario: Scenario,
+    *,
+    reward: RewardFn | None = None,
 ) -> Float[Array, ""]:
     """Sum of rewards of one imagined rollout, ``tracker`` fidelity (the closed loop's code).
 
@@ -256,7 +280,7 @@ def rollout_tracker(
             kk, tables, next_label, pos, y, vis, params, scenario, F, Q
         )
         omega = jax.vmap(jax.vmap(psd_inv))(tables.cov)
-        r = _reward(omega, tables.status == CONFIRMED, pl.reward, cov=tables.cov)
+        r = _step_reward(omega, tables.status == CONFIRMED, pl.reward, reward, cov=tables.cov)
         return (pos, tables, next_label, act), r
 
     K = pl.horizon * m
@@ -284,18 +308,28 @@ def q_values_from_samples(
     scenario: Scenario,
     *,
     impl: str = "fused",
+    reward: RewardFn | None = None,
 ) -> Float[Array, " P"]:
-    """Q-values of a population for given sampled trajectories (mean over samples)."""
+    """Q-values of a population for given sampled trajectories (mean over samples).
+
+    A custom ``reward`` (:data:`RewardFn`) runs on the reference path of the ``information``
+    fidelity (the fused kernel computes only the built-in rewards, entry-wise) or in the
+    ``tracker`` fidelity.
+    """
     fid = scenario.planner.fidelity
     if fid == "tracker":
         if scan_keys is None:
             raise ValueError("the tracker fidelity needs scan_keys (one key per sample)")
         one = jax.vmap(
-            lambda u, tr, kk: rollout_tracker(u, tr, kk, inputs, scenario), in_axes=(None, 0, 0)
+            lambda u, tr, kk: rollout_tracker(u, tr, kk, inputs, scenario, reward=reward),
+            in_axes=(None, 0, 0),
         )
         return jax.vmap(lambda u: jnp.mean(one(u, trajs, scan_keys)))(first_actions)
-    if impl == "reference":
-        one = jax.vmap(lambda u, tr: rollout_reference(u, tr, inputs, scenario), in_axes=(None, 0))
+    if impl == "reference" or reward is not None:
+        one = jax.vmap(
+            lambda u, tr: rollout_reference(u, tr, inputs, scenario, reward=reward),
+            in_axes=(None, 0),
+        )
         return jax.vmap(lambda u: jnp.mean(one(u, trajs)))(first_actions)
     if impl == "fused":
         from jaxmtt.planning.fused import q_values_fused
@@ -321,6 +355,7 @@ def q_values(
     scenario: Scenario,
     *,
     impl: str = "fused",
+    reward: RewardFn | None = None,
 ) -> Float[Array, " P"]:
     """Q-values of a population of joint first actions: one call for all candidates and samples.
 
@@ -331,9 +366,13 @@ def q_values(
         first_actions: Candidate joint first actions (velocities) ``[P, n, 2]``.
         scenario: Static configuration (planner horizon, samples, reward, fidelity, consensus).
         impl: ``"fused"`` (fast) or ``"reference"`` for the ``information`` fidelity.
+        reward: A custom reward (:data:`RewardFn`) instead of ``planner.reward`` (then the
+            ``information`` fidelity uses the reference implementation).
 
     Returns:
         ``Q[P]``: the sum of the horizon's rewards averaged over the samples.
     """
     trajs, scan_keys = draw_samples(key, inputs.belief, scenario)
-    return q_values_from_samples(trajs, scan_keys, inputs, first_actions, scenario, impl=impl)
+    return q_values_from_samples(
+        trajs, scan_keys, inputs, first_actions, scenario, impl=impl, reward=reward
+    )
