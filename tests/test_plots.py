@@ -6,7 +6,6 @@ trajectory per target, one FoV per UAV, one OSPA line per policy), the written f
 their pixels / headers / frame counts.
 """
 
-import dataclasses
 import json
 import subprocess
 import sys
@@ -37,15 +36,30 @@ EPOCHS = 6
 pytestmark = pytest.mark.jitted
 
 
+#: A custom policy, given to `jaxmtt run` as an import path (docs/extending.md): every UAV flies
+#: east at its base-policy speed.
+CUSTOM_MODULE = """
+import jax.numpy as jnp
+
+
+def fly_east(key, state, params):
+    return jnp.stack([params.v0, jnp.zeros_like(params.v0)], axis=-1)
+"""
+CUSTOM = "jaxmtt_test_custom_policies:fly_east"
+
+
 @pytest.fixture(scope="module")
 def results_dir(tmp_path_factory):
-    from jaxmtt.experiments.run import run_experiment
-
-    sc = builtin("parking")
-    sc = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, epochs=EPOCHS))
-    out = tmp_path_factory.mktemp("plots") / "res"
-    run_experiment(sc, ["base"], trials=2, seed=0, out=out, progress=False)
-    return out
+    """`jaxmtt run --policy base,<module>:fly_east`: the built-in and a custom policy."""
+    root = tmp_path_factory.mktemp("plots")
+    (root / "jaxmtt_test_custom_policies.py").write_text(CUSTOM_MODULE)
+    out = root / "res"
+    args = ["run", "--policy", f"base,{CUSTOM}", "--epochs", str(EPOCHS), "--trials", "2"]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.syspath_prepend(str(root))
+        mp.setenv("JAXMTT_CACHE_DIR", "off")
+        assert main([*args, "--seed", "0", "--workers", "1", "--quiet", "--out", str(out)]) == 0
+        yield out
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +140,8 @@ def test_ospa_figure_one_line_per_policy_with_ci_band(results):
     fig = ospa_figure(results)
     (ax,) = fig.axes
     lines = _by_gid(ax, "ospa-base")
-    assert len(ax.get_lines()) == 1 and len(lines) == 1
+    assert len(ax.get_lines()) == 2 and len(lines) == 1
+    assert [ln.get_gid() for ln in ax.get_lines()] == ["ospa-base", f"ospa-{CUSTOM}"]
     assert "2 trials" in lines[0].get_label()
     t, y = lines[0].get_data()
     ref = results.ospa_fleet("base").mean(axis=0)
@@ -302,7 +317,8 @@ def test_export_writes_truth_uavs_and_tracks(results, results_dir, tmp_path, cap
     import csv
 
     out = tmp_path / "csv"
-    assert main(["export", str(results_dir), "--out", str(out), "--trial", "1"]) == 0
+    args = ["export", str(results_dir), "--out", str(out), "--trial", "1", "--policy", "base"]
+    assert main(args) == 0
     assert {p.split("/")[-1] for p in capsys.readouterr().out.split()} == {
         "truth.csv",
         "uavs.csv",
@@ -334,3 +350,47 @@ def test_export_writes_truth_uavs_and_tracks(results, results_dir, tmp_path, cap
     assert "greedy" in capsys.readouterr().err
     assert main(["export", str(results_dir), "--trial", "7"]) == 2
     assert "--trial 7" in capsys.readouterr().err
+
+
+def test_custom_policy_goes_through_report_merge_verify_and_plot(results_dir, tmp_path, capsys):
+    from jaxmtt.experiments.tracking_report import tracking_rows
+
+    results = load_results(results_dir)
+    assert results.policies == ["base", CUSTOM]  # the name as given on the command line
+    east = results.trial(CUSTOM, 0)
+    # the custom policy did fly: every commanded velocity after the first epoch points east
+    v0 = np.array([a.v0 for a in results.scenario.agents])
+    assert np.allclose(east["control"][1:, :, 0], v0) and np.allclose(east["control"][1:, :, 1], 0)
+    # report: the custom policy in the OSPA table, the paired differences and tracking metrics
+    capsys.readouterr()
+    assert main(["report", str(results_dir), "--out", str(tmp_path / "r.md")]) == 0
+    text = capsys.readouterr().out
+    rows = [ln for ln in text.splitlines() if ln.startswith(f"| {CUSTOM} |")]
+    assert len(rows) == 3, text  # summary table, paired differences against base, metrics
+    (row,) = [r for r in tracking_rows(results) if r["policy"] == CUSTOM]
+    cells = [c.strip() for c in rows[2].strip("|").split("|")]
+    assert cells[1] == "2" and cells[3].startswith(f"{row['gospa']:.2f}")
+    assert cells[7].startswith(f"{row['switches']:.2f}")
+    assert "label switches" in text and "GOSPA loc" in text
+    # merge into a new directory: byte-identical trial files, then verify and plot it
+    merged = tmp_path / "merged"
+    assert main(["merge", str(results_dir), "--out", str(merged)]) == 0
+    a = (results_dir / "trials" / CUSTOM / "00001.npz").read_bytes()
+    assert (merged / "trials" / CUSTOM / "00001.npz").read_bytes() == a
+    assert main(["verify", str(merged)]) == 0
+    figs = tmp_path / "figs"
+    args = ["plot", str(merged), "--policy", CUSTOM, "--out", str(figs), "--formats", "png"]
+    assert main([*args, "--no-gif", "--dpi", "40"]) == 0
+    stem = "jaxmtt_test_custom_policies_fly_east"
+    assert {p.name for p in figs.iterdir()} == {
+        "scenario.png",
+        "ospa.png",
+        "metrics.png",
+        f"trial_{stem}_00000.png",
+        f"ospa_uavs_{stem}.png",
+    }
+    # an import path that does not resolve is refused before anything runs
+    capsys.readouterr()
+    assert main(["run", "--policy", "base,no_such_module_xyz:f", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "no_such_module_xyz" in err and "PYTHONPATH" in err and not (tmp_path / "x").exists()

@@ -7,7 +7,8 @@ the handler imports :mod:`jaxmtt.plots.figures`, which draws on
 Files written to ``--out`` (default ``DIR/figures``), one per format for the figures:
 
 * ``scenario.<fmt>``: the map, vegetation, initial FoVs and the chosen trial's truth (fig. 1);
-* ``trial_<policy>_<trial>.<fmt>``: the chosen trial (fig. 2);
+* ``trial_<policy>_<trial>.<fmt>``: the chosen trial (fig. 2; ``<policy>`` through
+  :func:`file_stem`);
 * ``ospa.<fmt>``: fleet OSPA over time of every policy in DIR (fig. 3);
 * ``metrics.<fmt>``: OSPA beside GOSPA and its missed / false parts, every policy;
 * ``ospa_uavs_<policy>.<fmt>``: the chosen policy's OSPA of each UAV's picture;
@@ -17,6 +18,7 @@ Files written to ``--out`` (default ``DIR/figures``), one per format for the fig
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 from jaxmtt.cli_help import HelpFormatter, examples
@@ -34,6 +36,15 @@ GIF_DPI = 80
 GIF_FPS = 4.0
 
 DPI_RANGE = (20, 1200)
+
+
+def file_stem(policy: str) -> str:
+    """A policy name in a file name: ``mypkg.policies:fly_east`` -> ``mypkg.policies_fly_east``.
+
+    Characters other than letters, digits, ``.``, ``_`` and ``-`` become ``_`` (a custom policy's
+    import path holds a ``:``, which some file systems refuse).
+    """
+    return re.sub(r"[^A-Za-z0-9._-]", "_", policy)
 
 
 def parse_formats(text: str) -> list[str]:
@@ -113,7 +124,7 @@ def plot_command(args: argparse.Namespace) -> int:
 
     scenario = results.scenario
     arrays = results.trial(policy, trial)
-    name = f"trial_{policy}_{trial:05d}"
+    name = f"trial_{file_stem(policy)}_{trial:05d}"
     written: list[Path] = []
 
     fig = figures.scenario_figure(scenario, arrays["truth_pos"], arrays["truth_exists"])
@@ -132,7 +143,9 @@ def plot_command(args: argparse.Namespace) -> int:
     fig = metrics_figures.metrics_figure(results, handoff=handoff)
     written += figures.save_figure(fig, out / "metrics", formats, dpi=args.dpi)
     fig = metrics_figures.agent_ospa_figure(results, policy, handoff=handoff)
-    written += figures.save_figure(fig, out / f"ospa_uavs_{policy}", formats, dpi=args.dpi)
+    written += figures.save_figure(
+        fig, out / f"ospa_uavs_{file_stem(policy)}", formats, dpi=args.dpi
+    )
 
     if not args.no_gif:
         written.append(
