@@ -30,6 +30,12 @@ _EXPORTS = {
     "trial_key": "jaxmtt.sim.closed_loop",
     "TrialResult": "jaxmtt.sim.closed_loop",
     "make_policy": "jaxmtt.planning.policies",
+    "register_policy": "jaxmtt.planning.policies",
+    "plan_inputs": "jaxmtt.planning.policies",
+    "state_at": "jaxmtt.sim.replay",
+    "decision_key": "jaxmtt.sim.replay",
+    "pad_scans": "jaxmtt.sim.replay",
+    "track_scans": "jaxmtt.sim.replay",
     "POLICY_NAMES": "jaxmtt.planning.policies",
     "FleetState": "jaxmtt.fleet",
     "FleetParams": "jaxmtt.fleet",
@@ -42,6 +48,9 @@ _EXPORTS = {
     "tracker_step": "jaxmtt.tracks.tracker",
     "consensus": "jaxmtt.consensus",
     "ospa": "jaxmtt.metrics.ospa",
+    "gospa": "jaxmtt.metrics.ospa",
+    "gospa_parts": "jaxmtt.metrics.tracking",
+    "trial_metrics": "jaxmtt.metrics.tracking",
     "TrackTable": "jaxmtt.types",
 }
 
