@@ -22,6 +22,7 @@ import sys
 import warnings
 from collections.abc import Callable, Sequence
 
+from jaxmtt.cli_help import HelpFormatter, examples
 from jaxmtt.config import ScenarioError, ScenarioWarning
 from jaxmtt.experiments.export import add_export_parser
 from jaxmtt.experiments.merge import add_merge_parser
@@ -55,9 +56,21 @@ def _scenario_check(args: argparse.Namespace) -> int:
     status = 0
     for i, src in enumerate(args.sources):
         try:
-            sc = load_scenario(src)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", ScenarioWarning)
+                sc = load_scenario(src)
         except ScenarioError as exc:
             print(f"error: {exc}", file=sys.stderr)
+            status = EXIT_INVALID
+            continue
+        flagged = [w for w in caught if issubclass(w.category, ScenarioWarning)]
+        for w in caught:
+            if w not in flagged:
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        for w in flagged:
+            kind = "error" if args.strict else "warning"
+            print(f"{kind}: {w.message}" + (" (--strict)" if args.strict else ""), file=sys.stderr)
+        if args.strict and flagged:
             status = EXIT_INVALID
             continue
         digest = sc.config_hash()
@@ -109,6 +122,12 @@ def add_scenario_parser(subparsers: argparse._SubParsersAction) -> None:
         "scenario",
         help="validate, list and print scenarios",
         description="Validate, list and print scenario configurations (no JAX needed).",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            "jaxmtt scenario list",
+            "jaxmtt scenario show parking > my.toml         # edit, then:",
+            "jaxmtt scenario check my.toml",
+        ),
     )
     sub = p.add_subparsers(dest="scenario_command", metavar="ACTION", required=True)
 
@@ -116,13 +135,28 @@ def add_scenario_parser(subparsers: argparse._SubParsersAction) -> None:
         "check",
         help="validate scenario files or built-in names and print the resolved configuration",
         description="Validate each scenario (TOML file or built-in name) and print its resolved "
-        "configuration and config hash. Exit status 2 if any is invalid.",
+        "configuration and config hash. Exit status 2 if any is invalid. Settings that are "
+        "valid but ignored or probably unintended (an unused truth_seed, belief_tracks below "
+        "the number of targets, no UAV able to reach any target, ...) print `warning:` lines "
+        "and exit 0, or are errors with --strict.",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            "jaxmtt scenario check parking",
+            "jaxmtt scenario check my.toml --strict        # warnings are errors (CI)",
+            "jaxmtt scenario check my.toml --format json | jq .config_hash",
+        ),
     )
     c.add_argument(
         "sources",
         nargs="+",
         metavar="FILE_OR_NAME",
         help="a scenario TOML file or a built-in scenario name (see `jaxmtt scenario list`)",
+    )
+    c.add_argument(
+        "--strict",
+        action="store_true",
+        help="treat warnings (settings that are valid but probably unintended, or ignored) as "
+        "errors: exit status 2",
     )
     c.add_argument(
         "--format",
@@ -133,7 +167,11 @@ def add_scenario_parser(subparsers: argparse._SubParsersAction) -> None:
     c.set_defaults(handler=_scenario_check)
 
     ls = sub.add_parser(
-        "list", help="list the built-in scenarios", description="List the built-in scenarios."
+        "list",
+        help="list the built-in scenarios",
+        description="List the built-in scenarios.",
+        formatter_class=HelpFormatter,
+        epilog=examples("jaxmtt scenario list"),
     )
     ls.set_defaults(handler=_scenario_list)
 
@@ -142,6 +180,11 @@ def add_scenario_parser(subparsers: argparse._SubParsersAction) -> None:
         help="print a scenario as a complete TOML file",
         description="Print a built-in scenario (or a scenario file, with its base merged in) as a "
         "complete TOML file that `jaxmtt scenario check` reads back to the same configuration.",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            "jaxmtt scenario show parking > my.toml",
+            "jaxmtt scenario show my.toml                 # a file, with its base merged in",
+        ),
     )
     s.add_argument("name", metavar="NAME", help="a built-in scenario name, or a scenario TOML file")
     s.set_defaults(handler=_scenario_show)
@@ -166,6 +209,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog="jaxmtt",
         description="Multi-agent sensor planning for multi-target tracking (consensus JPDA + "
         "multiagent rollout, Li, Krakow & Gopalswamy 2021) in JAX.",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            "jaxmtt run --policy base,greedy --trials 2 --epochs 10 --out runs/quick",
+            "jaxmtt report runs/quick",
+            "jaxmtt plot runs/quick",
+            "jaxmtt <command> --help                     # options and examples of a command",
+        ),
     )
     parser.add_argument(
         "--version", action="version", version=f"jaxmtt {_version()}", help="print the version"

@@ -27,6 +27,8 @@ def test_the_notebook_is_the_extending_page():
     blocks = [b.rstrip("\n") for b in re.findall(r"```python\n(.*?)```", page, re.S)]
     book = nbformat.read(ROOT / "notebooks" / "build_your_own_policy.ipynb", as_version=4)
     code = [c.source.rstrip("\n") for c in book.cells if c.cell_type == "code"]
+    assert code[0] == "%matplotlib inline"  # the notebook's only addition: figures inline
+    code = code[1:]
     assert code == blocks and len(blocks) >= 8
     # every section of the page is in the notebook
     headings = re.findall(r"^## .*$", page, re.M)

@@ -855,6 +855,66 @@ def test_settings_the_kind_ignores_are_warned_about(tmp_path, capsys):
     assert "warning" not in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (
+            "[truth]\nper_trial = true\ntruth_seed = 7\n",
+            "truth.truth_seed = 7 is not used with truth.per_trial = true",
+        ),
+        ("[planner]\nbelief_tracks = 3\n", "planner.belief_tracks = 3 is smaller than the 4"),
+        (  # every UAV starts 2 km away; 40 s at 5 m/s and a 20-40 m camera reach ~230 m
+            "[map]\nx_range = [-40.0, 3000.0]\ny_range = [-20.0, 3000.0]\n"
+            "[[agents]]\nstart = [2500.0, 2500.0]\n[[agents]]\nstart = [2600.0, 2400.0]\n",
+            "no UAV can reach any target within the trial's 40 s",
+        ),
+    ],
+)
+def test_suspicious_settings_warn_and_strict_makes_them_errors(tmp_path, capsys, text, expected):
+    f = _write(tmp_path, _BASE + text)
+    assert main(["scenario", "check", str(f)]) == 0
+    out = capsys.readouterr()
+    (line,) = out.err.splitlines()
+    assert line.startswith(f"warning: {f}: {expected}") and "valid" in out.out
+    assert main(["scenario", "check", str(f), "--strict"]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"error: {f}: {expected}") and line.endswith("(--strict)")
+    # one step short of the rule stays quiet
+    quiet = {
+        "truth_seed": _BASE + "[truth]\nper_trial = false\ntruth_seed = 7\n",
+        "belief_tracks": _BASE + "[planner]\nbelief_tracks = 4\n",
+        "no UAV": _BASE
+        + "[map]\nx_range = [-40.0, 3000.0]\ny_range = [-20.0, 3000.0]\n"
+        + "[[agents]]\nstart = [2500.0, 2500.0]\n[[agents]]\nstart = [120.0, 60.0]\n",
+    }
+    key = next(k for k in quiet if k in expected)
+    g = _write(tmp_path, quiet[key], "quiet.toml")
+    assert main(["scenario", "check", str(g), "--strict"]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_reach_rule_uses_the_route_segments():
+    import numpy as np
+
+    from jaxmtt.world.scenario_checks import target_distances
+
+    sc = builtin("parking")
+    d = target_distances(sc)
+    assert d.shape == (sc.n_agents, sc.num_targets)
+    # brute force: the distance from each start to points densely sampled along each route
+    for j, r in enumerate(sc.truth.routes):
+        pts = np.asarray([r.start, *r.waypoints, r.end], float)
+        dense = np.concatenate(
+            [
+                a + np.linspace(0, 1, 2001)[:, None] * (b - a)
+                for a, b in zip(pts[:-1], pts[1:], strict=True)
+            ]
+        )
+        for i, a in enumerate(sc.agents):
+            ref = np.min(np.linalg.norm(dense - np.asarray(a.start), axis=-1))
+            assert abs(d[i, j] - ref) < 0.05
+
+
 def test_every_malformed_case_is_in_the_docs_table():
     doc = (Path(__file__).resolve().parents[1] / "docs" / "scenario.md").read_text()
     table = doc.split("## Malformed inputs and their messages", 1)[1]

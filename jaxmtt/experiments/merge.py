@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxmtt.cli_help import HelpFormatter, examples
 from jaxmtt.experiments.manifest import Manifest, rel_name, sha256_bytes
 from jaxmtt.experiments.results import (
     _ranges,
@@ -255,6 +256,13 @@ def add_merge_parser(subparsers: argparse._SubParsersAction) -> None:
         "copied and summary.json is rebuilt from all trials. Directories holding different "
         "configurations (scenario, epochs or seed) are refused, and so is a trial whose file "
         "differs between inputs. --out may be one of the inputs.",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            "# 4 shards of a job array, then one directory",
+            "jaxmtt run --policy base,greedy --trials 100 --shard 1/4 --out runs/s1   # ... 4/4",
+            "jaxmtt merge runs/s1 runs/s2 runs/s3 runs/s4 --out runs/all",
+            "jaxmtt merge runs/all runs/more --out runs/all   # add trials to a directory",
+        ),
     )
     p.add_argument("dirs", nargs="+", metavar="DIR", help="results directories to combine")
     p.add_argument("--out", required=True, help="destination results directory")

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxmtt.cli_help import HelpFormatter, examples
 from jaxmtt.experiments.results import Results, load_results, read_npz, read_timings
 from jaxmtt.experiments.stats import mean_ci95
 from jaxmtt.experiments.storage import write_bytes
@@ -286,6 +287,11 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> None:
         "GOSPA with its localisation / missed / false parts beside OSPA, label switches and "
         "fragmentations per trial (docs/metrics.md); then the total wall time, the machine and "
         "the JAX devices. Printed as Markdown and written to DIR/report.md.",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            "jaxmtt report runs/paper                   # prints, and writes runs/paper/report.md",
+            "jaxmtt report runs/paper --out paper.md",
+        ),
     )
     p.add_argument("dir", metavar="DIR", help="results directory")
     p.add_argument("--out", default=None, help="where to write the report (default: DIR/report.md)")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from jaxmtt.cli_help import HelpFormatter, examples
 from jaxmtt.experiments.manifest import MANIFEST_NAME, Manifest, rel_name
 from jaxmtt.experiments.results import (
     check_trial_file,
@@ -98,6 +99,11 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> None:
         f"DIR/{MANIFEST_NAME}. Every file that differs is named, with exit status 2; rerunning "
         "`jaxmtt run` with the same settings into DIR recomputes them. `report`, `plot` and "
         "`merge` run the same check first.",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            "jaxmtt verify runs/paper",
+            "jaxmtt verify --record runs/old           # adopt files an older jaxmtt wrote",
+        ),
     )
     p.add_argument("dir", metavar="DIR", help="results directory")
     p.add_argument(

@@ -573,7 +573,10 @@ def ignored_settings(scenario: Scenario, written: Mapping[str, Any]) -> list[str
       ``routes``/``add_routes`` with ``kind = "levy"`` when ``n_targets`` is also given (the
       routes only count targets); with ``kind = "replay"`` everything but ``kind``,
       ``n_targets``, ``replay_file`` and ``replay_sha256``;
-    * ``[tracker]``: ``lbp_iterations`` with ``association = "exact"``.
+    * ``[tracker]``: ``lbp_iterations`` with ``association = "exact"``;
+    * and the valid but probably unintended settings of
+      :func:`jaxmtt.world.scenario_checks.suspicious_settings` (an unused ``truth_seed``,
+      ``belief_tracks`` below the number of targets, no UAV able to reach any target).
 
     Args:
         scenario: The loaded scenario.
@@ -625,7 +628,9 @@ def ignored_settings(scenario: Scenario, written: Mapping[str, Any]) -> list[str
             f'"{scenario.tracker.association}" (it is read by "lbp" only); remove it, or set '
             'association = "lbp"'
         )
-    return out
+    from jaxmtt.world.scenario_checks import suspicious_settings
+
+    return out + suspicious_settings(scenario, written)
 
 
 def read_scenario_file(path: str | os.PathLike) -> Scenario:

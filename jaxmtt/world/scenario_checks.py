@@ -1,0 +1,111 @@
+"""Scenario settings that are valid but probably not what the author meant (warnings).
+
+:func:`suspicious_settings` returns one message per rule that applies; the loader issues them as
+:class:`~jaxmtt.config.ScenarioWarning` (``warning: ...`` lines on the command line, errors
+under ``jaxmtt scenario check --strict``). Numpy only: ``jaxmtt scenario`` imports no JAX.
+
+* ``truth.truth_seed`` written with ``truth.per_trial = true``: each trial then draws its truth
+  from the experiment seed and its index, and ``truth_seed`` is not read;
+* ``planner.belief_tracks`` below the number of targets: the planner plans for at most that
+  many tracks (it drops the most certain ones), so some targets are never planned for;
+* no UAV can reach any target: for every UAV and target, the target's possible positions (its
+  route for ``kind = "route"``, the map for ``"levy"``, the recorded positions for
+  ``"replay"``) stay farther from the UAV's start than ``v_max * duration + fov / sqrt(2)``
+  (the farthest its camera's square can reach within the trial).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from jaxmtt.config import Scenario
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Distance from point ``p`` to the segment ``a``-``b``."""
+    ab = b - a
+    t = 0.0 if not np.any(ab) else float(np.clip(np.dot(p - a, ab) / np.dot(ab, ab), 0.0, 1.0))
+    return float(np.linalg.norm(p - (a + t * ab)))
+
+
+def _rect_distance(p: np.ndarray, x_range, y_range) -> float:
+    dx = max(x_range[0] - p[0], 0.0, p[0] - x_range[1])
+    dy = max(y_range[0] - p[1], 0.0, p[1] - y_range[1])
+    return math.hypot(dx, dy)
+
+
+def target_distances(scenario: Scenario) -> np.ndarray | None:
+    """``[n_agents, K]``: how close each target can come to each UAV's start (m), or None.
+
+    None when the targets' positions are not known without drawing them (a replay file that
+    cannot be read here).
+    """
+    truth = scenario.truth
+    starts = [np.asarray(a.start, float) for a in scenario.agents]
+    if truth.kind == "route":
+        routes = [np.asarray([r.start, *r.waypoints, r.end], float) for r in truth.routes]
+        return np.array(
+            [
+                [
+                    min(_segment_distance(p, pts[j], pts[j + 1]) for j in range(len(pts) - 1))
+                    for pts in routes
+                ]
+                for p in starts
+            ]
+        )
+    if truth.kind == "levy":
+        m = scenario.map
+        d = [_rect_distance(p, m.x_range, m.y_range) for p in starts]
+        return np.repeat(np.asarray(d)[:, None], truth.num_targets, axis=1)
+    try:
+        data = truth.replay_data()
+    except Exception:  # noqa: BLE001 - a replay file that cannot be read: no opinion
+        return None
+    xy = np.asarray(data.xy, float)
+    ids = np.asarray(data.target)
+    out = np.zeros((len(starts), truth.num_targets))
+    for j, k in enumerate(np.unique(ids)):
+        pts = xy[ids == k]
+        out[:, j] = [float(np.min(np.linalg.norm(pts - p, axis=-1))) for p in starts]
+    return out
+
+
+def suspicious_settings(scenario: Scenario, written: Mapping[str, Any]) -> list[str]:
+    """Messages for settings that are valid but probably unintended (module doc)."""
+    out = []
+    truth = written.get("truth") or {}
+    if scenario.truth.per_trial and truth.get("truth_seed", 0) != 0:
+        out.append(
+            f"truth.truth_seed = {truth['truth_seed']} is not used with truth.per_trial = true "
+            "(each trial draws its own truth from the experiment seed and its index); remove "
+            "it, or set per_trial = false to share one truth drawn from truth_seed"
+        )
+    k, b = scenario.num_targets, scenario.planner.belief_tracks
+    if b < k:
+        out.append(
+            f"planner.belief_tracks = {b} is smaller than the {k} targets: the planner plans for "
+            f"at most {b} tracks (it drops the most certain ones), so some targets are never "
+            f"planned for; set belief_tracks >= {k} (at most tracker.max_tracks = "
+            f"{scenario.tracker.max_tracks})"
+        )
+    dist = target_distances(scenario)
+    if dist is not None and dist.size:
+        duration = scenario.sim.epochs * scenario.sim.period
+        reach = np.array(
+            [a.v_max * duration + a.sensor.fov / math.sqrt(2.0) for a in scenario.agents]
+        )
+        if not np.any(dist <= reach[:, None]):
+            i = int(np.argmin(np.min(dist - reach[:, None], axis=1)))
+            out.append(
+                f"no UAV can reach any target within the trial's {duration:g} s: the nearest "
+                f"target stays {float(np.min(dist[i])):.1f} m from UAV {i + 1}'s start "
+                f"(agents[{i}].start), which its camera reaches only within "
+                f"{reach[i]:.1f} m (v_max * duration + fov / sqrt(2)); move the starts, the "
+                "targets or the map, or raise v_max or sim.epochs"
+            )
+    return out
