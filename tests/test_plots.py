@@ -6,6 +6,7 @@ trajectory per target, one FoV per UAV, one OSPA line per policy), the written f
 their pixels / headers / frame counts.
 """
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -394,3 +395,35 @@ def test_custom_policy_goes_through_report_merge_verify_and_plot(results_dir, tm
     assert main(["run", "--policy", "base,no_such_module_xyz:f", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert "no_such_module_xyz" in err and "PYTHONPATH" in err and not (tmp_path / "x").exists()
+
+
+def test_figures_stay_inside_their_axes():
+    # a target starting on the map's left edge and walking right: its label "T1" would point
+    # left, out of the map; a UAV starting in a corner: its FoV square is clipped to the axes
+    sc = builtin("parking")
+    sc = dataclasses.replace(
+        sc, agents=(dataclasses.replace(sc.agents[0], start=(-40.0, 80.0)), *sc.agents[1:])
+    )
+    S = 11
+    x0 = sc.map.x_range[0]
+    truth = np.zeros((S, 2, 2))
+    truth[:, 0, 0] = x0 + np.linspace(0.0, 30.0, S)
+    truth[:, 0, 1] = 30.0
+    truth[:, 1] = [50.0, 50.0]
+    fig = scenario_figure(sc, truth, np.ones((S, 2), bool))
+    (ax,) = fig.axes
+    fig.draw_without_rendering()
+    frame = ax.get_window_extent()
+    (label,) = [t for t in ax.texts if t.get_text() == "T1"]
+    box = label.get_window_extent()
+    assert frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 <= box.y1 <= frame.y1
+    (fov,) = _by_gid(ax, "fov-0", Rectangle)
+    assert fov.get_clip_on() and fov.get_clip_box().bounds == ax.bbox.bounds
+    legend = ax.get_legend().get_window_extent()
+    assert legend.x0 >= frame.x1  # the legend is beside the map, not on it
+    # the hand-off shading is not grey: the base policy's grey band stays apart from it
+    fig = ospa_figure({"policies": {"base": {"time_s": [20.0], "ospa_mean": [1.0],
+                                             "ospa_ci95": [0.5], "trials": 2}}})  # fmt: skip
+    (shade,) = _by_gid(fig.axes[0], "handoff")
+    r, g, b, _ = shade.get_facecolor()
+    assert max(r, g, b) - min(r, g, b) > 0.05

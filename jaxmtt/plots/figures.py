@@ -197,6 +197,7 @@ def _truth_collections(
             away = idx[np.linalg.norm(pos[idx] - start, axis=-1) > 1.0]
             d = start - pos[away[0]] if away.size else np.array([1.0, 1.0])
             d = d / max(float(np.linalg.norm(d)), 1e-9)
+            d = _inward(d, start, ax.get_xlim(), ax.get_ylim())
             ax.annotate(
                 f"T{k + 1}",
                 start,
@@ -227,6 +228,22 @@ def _truth_collections(
                 zorder=4,
             )
     return out
+
+
+def _inward(d: np.ndarray, p: np.ndarray, xlim, ylim, frac: float = 0.08) -> np.ndarray:
+    """Direction ``d`` of a label at ``p``, turned away from an axes edge closer than ``frac``.
+
+    A target starting at the edge of the map would otherwise have its label ("T1") drawn over
+    the axes frame or outside it.
+    """
+    d = np.array(d, dtype=float)
+    for axis, (lo, hi) in enumerate((xlim, ylim)):
+        margin = frac * (hi - lo)
+        if p[axis] - lo < margin and d[axis] < 0:
+            d[axis] = -d[axis]
+        elif hi - p[axis] < margin and d[axis] > 0:
+            d[axis] = -d[axis]
+    return d
 
 
 def _fov_patch(center, fov: float, color: str, **kw) -> Rectangle:
@@ -692,16 +709,17 @@ def animate_trial(
         track_marks[i] = ax.plot(
             [], [], **_track_marker(i), zorder=8, label=f"UAV {i + 1} confirmed tracks (2σ)"
         )[0]
-    stamp = ax.text(
-        0.02,
-        0.97,
-        "",
+    stamp = ax.text(  # in the legend column, below the legend: the map stays uncovered
+        1.02,
+        0.0,
+        "t = 000.0 s  (epoch 000/000)\nfleet OSPA 00.0 m",  # the widest text, for the layout
         transform=ax.transAxes,
-        va="top",
+        va="bottom",
         ha="left",
         fontsize=9,
-        bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"},
+        family="monospace",
         zorder=9,
+        gid="stamp",
     )
     handles, _ = ax.get_legend_handles_labels()
     _legend_right(ax, [*handles, _vegetation_handle()])
