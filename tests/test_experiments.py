@@ -221,7 +221,17 @@ def test_every_command_and_option_is_documented(capsys):
             elif action.dest != "help":
                 assert action.help and len(action.help) > 10, (name, action.dest)
         assert main([*name.split(), "--help"]) == 0
-        assert "usage:" in capsys.readouterr().out
+        out = capsys.readouterr().out
+        assert "usage:" in out
+        # every command ends with examples, one command line each, kept unwrapped
+        examples = out.split("\nexamples:\n", 1)[1].splitlines()
+        assert examples and all(e.startswith("  ") for e in examples), name
+        assert any(e.strip().startswith("jaxmtt ") for e in examples), name
+    assert main(["--help"]) == 0 and "\nexamples:\n" in capsys.readouterr().out
+    # run --help names the built-in policies and the import-path form
+    assert main(["run", "--help"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "base, greedy, agent-by-agent, all-at-once" in out and "package.module:function" in out
 
 
 @pytest.mark.jitted
