@@ -107,6 +107,14 @@ class Results:
             )
         return self._read(path)
 
+    def arrays(self, policy: str, trial: int, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """Some arrays of one finished trial, checked like :meth:`trial` (only ``names`` decoded).
+
+        Raises:
+            ValueError: The file is damaged or lacks one of ``names``.
+        """
+        return self._read(self.trial_path(policy, trial), names)
+
     def _read(self, path: Path, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
         if self.manifest is None:
             return read_npz(path, names)

@@ -34,7 +34,7 @@ def policy_metrics(results: Results, policy: str, *, gate: float = GATE) -> list
     steps = results.scenario.sim.steps_per_epoch
     out = []
     for k in results.trial_ids(policy):
-        arrays = results._read(results.trial_path(policy, k), METRIC_ARRAYS)
+        arrays = results.arrays(policy, k, METRIC_ARRAYS)
         out.append(trial_metrics(arrays, steps, c=C, p=P, gate=gate))
     return out
 

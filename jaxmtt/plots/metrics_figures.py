@@ -146,7 +146,7 @@ def agent_ospa_figure(
     ids = results.trial_ids(policy)
     if not ids:
         raise ValueError(f"policy {policy!r} has no finished trials (have: {results.policies})")
-    per = np.stack([results._read(results.trial_path(policy, k), ("ospa",))["ospa"] for k in ids])
+    per = np.stack([results.arrays(policy, k, ("ospa",))["ospa"] for k in ids])
     sim = results.scenario.sim
     t = sim.period * (np.arange(sim.epochs) + 1)
     fig = Figure(figsize=(6.4, 4.2), layout="constrained")
