@@ -37,15 +37,30 @@ EPOCHS = 6
 pytestmark = pytest.mark.jitted
 
 
+#: A custom policy, given to `jaxmtt run` as an import path (docs/extending.md): every UAV flies
+#: east at its base-policy speed.
+CUSTOM_MODULE = """
+import jax.numpy as jnp
+
+
+def fly_east(key, state, params):
+    return jnp.stack([params.v0, jnp.zeros_like(params.v0)], axis=-1)
+"""
+CUSTOM = "jaxmtt_test_custom_policies:fly_east"
+
+
 @pytest.fixture(scope="module")
 def results_dir(tmp_path_factory):
-    from jaxmtt.experiments.run import run_experiment
-
-    sc = builtin("parking")
-    sc = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, epochs=EPOCHS))
-    out = tmp_path_factory.mktemp("plots") / "res"
-    run_experiment(sc, ["base"], trials=2, seed=0, out=out, progress=False)
-    return out
+    """`jaxmtt run --policy base,<module>:fly_east`: the built-in and a custom policy."""
+    root = tmp_path_factory.mktemp("plots")
+    (root / "jaxmtt_test_custom_policies.py").write_text(CUSTOM_MODULE)
+    out = root / "res"
+    args = ["run", "--policy", f"base,{CUSTOM}", "--epochs", str(EPOCHS), "--trials", "2"]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.syspath_prepend(str(root))
+        mp.setenv("JAXMTT_CACHE_DIR", "off")
+        assert main([*args, "--seed", "0", "--workers", "1", "--quiet", "--out", str(out)]) == 0
+        yield out
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +141,8 @@ def test_ospa_figure_one_line_per_policy_with_ci_band(results):
     fig = ospa_figure(results)
     (ax,) = fig.axes
     lines = _by_gid(ax, "ospa-base")
-    assert len(ax.get_lines()) == 1 and len(lines) == 1
+    assert len(ax.get_lines()) == 2 and len(lines) == 1
+    assert [ln.get_gid() for ln in ax.get_lines()] == ["ospa-base", f"ospa-{CUSTOM}"]
     assert "2 trials" in lines[0].get_label()
     t, y = lines[0].get_data()
     ref = results.ospa_fleet("base").mean(axis=0)
@@ -192,7 +208,7 @@ def test_plot_command_writes_every_figure(results_dir, tmp_path, capsys):
     out = tmp_path / "figs"
     assert main(["plot", str(results_dir), "--out", str(out), "--dpi", "60"]) == 0
     printed = capsys.readouterr().out.split()
-    names = {"scenario", "ospa", "trial_base_00000"}
+    names = {"scenario", "ospa", "trial_base_00000", "metrics", "ospa_uavs_base"}
     expected = {f"{n}.{f}" for n in names for f in ("png", "pdf")} | {"trial_base_00000.gif"}
     assert {p.split("/")[-1] for p in printed} == expected
     assert {p.name for p in out.iterdir()} == expected
@@ -206,7 +222,13 @@ def test_plot_command_writes_every_figure(results_dir, tmp_path, capsys):
     args = ["plot", str(results_dir), "--trial", "1", "--formats", "png", "--no-gif"]
     assert main([*args, "--policy", "base"]) == 0
     got = {p.name for p in (results_dir / "figures").iterdir()}
-    assert got == {"scenario.png", "ospa.png", "trial_base_00001.png"}
+    assert got == {
+        "scenario.png",
+        "ospa.png",
+        "trial_base_00001.png",
+        "metrics.png",
+        "ospa_uavs_base.png",
+    }
 
 
 @pytest.mark.parametrize(
@@ -258,3 +280,150 @@ def test_plot_cli_module_imports_neither_matplotlib_nor_jax():
         "sys.exit(f'imported {bad}' if bad else 0)"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_metrics_figures_show_ospa_beside_gospa_and_per_uav_ospa(results):
+    from jaxmtt.experiments.tracking_report import tracking_series
+    from jaxmtt.plots.metrics_figures import agent_ospa_figure, metrics_figure
+
+    fig = metrics_figure(results, handoff=(2.0, 4.0))
+    axes = fig.axes
+    assert len(axes) == 4
+    ref = results.ospa_fleet("base").mean(axis=0)
+    (ospa_line,) = _by_gid(axes[0], "ospa-base", kind=type(axes[0].get_lines()[0]))
+    # the numpy OSPA of the metrics module equals the OSPA the trial stored (JAX auction)
+    assert np.allclose(ospa_line.get_ydata(), ref, atol=1e-4)
+    series = tracking_series(results, "base")
+    (g,) = [ln for ln in axes[1].get_lines() if ln.get_gid() == "gospa-base"]
+    assert np.allclose(g.get_ydata(), series["gospa"].mean(axis=0))
+    # GOSPA^2 >= (c^2 / 2) (missed + false) on every trial and epoch
+    card = 40.0**2 / 2 * (series["missed"] + series["false"])
+    assert np.all(series["gospa"] ** 2 >= card - 1e-6) and series["gospa"].max() > 0
+    for ax in axes:
+        x0, x1 = ax.get_xlim()
+        assert x0 == 0.0 and x1 == EPOCHS * 1.0
+        assert len(_by_gid(ax, "handoff")) == 1
+    fig = agent_ospa_figure(results, "base")
+    (ax,) = fig.axes
+    n = results.scenario.n_agents
+    uav = [ln for ln in ax.get_lines() if (ln.get_gid() or "").startswith("ospa-uav")]
+    assert [ln.get_label() for ln in uav] == [f"UAV {i + 1}" for i in range(n)]
+    (fleet,) = [ln for ln in ax.get_lines() if ln.get_gid() == "ospa-fleet"]
+    assert np.allclose(fleet.get_ydata(), ref, atol=1e-5)  # the fleet = the mean of the UAVs
+    with pytest.raises(ValueError, match="greedy"):
+        agent_ospa_figure(results, "greedy")
+
+
+def test_export_writes_truth_uavs_and_tracks(results, results_dir, tmp_path, capsys):
+    import csv
+
+    out = tmp_path / "csv"
+    args = ["export", str(results_dir), "--out", str(out), "--trial", "1", "--policy", "base"]
+    assert main(args) == 0
+    assert {p.split("/")[-1] for p in capsys.readouterr().out.split()} == {
+        "truth.csv",
+        "uavs.csv",
+        "tracks.csv",
+    }
+    trial = results.trial("base", 1)
+    with open(out / "tracks.csv") as f:
+        rows = list(csv.DictReader(f))
+    status = trial["tracks_status"]
+    assert len(rows) == int(np.sum(status > 0))  # one row per non-empty slot, UAV, epoch
+    r = rows[-1]
+    e, i, s = int(r["epoch"]) - 1, int(r["uav"]) - 1, int(r["slot"])
+    assert r["status"] == {1: "tentative", 2: "confirmed"}[int(status[e, i, s])]
+    assert np.allclose([float(r["x"]), float(r["var_y"])],
+                       [trial["tracks_mean"][e, i, s, 0], trial["tracks_cov"][e, i, s, 1, 1]],
+                       rtol=1e-6)  # fmt: skip
+    assert float(r["time_s"]) == pytest.approx((e + 1) * results.scenario.sim.period)
+    with open(out / "truth.csv") as f:
+        truth = list(csv.DictReader(f))
+    S, K = trial["truth_exists"].shape
+    assert len(truth) == S * K and {int(t["trial"]) for t in truth} == {1}
+    last = truth[-1]
+    assert int(last["target"]) == K and float(last["y"]) == pytest.approx(
+        float(trial["truth_pos"][-1, -1, 1]), rel=1e-6
+    )
+    with open(out / "uavs.csv") as f:
+        assert sum(1 for _ in f) == 1 + S * results.scenario.n_agents
+    assert main(["export", str(results_dir), "--policy", "greedy"]) == 2
+    assert "greedy" in capsys.readouterr().err
+    assert main(["export", str(results_dir), "--trial", "7"]) == 2
+    assert "--trial 7" in capsys.readouterr().err
+
+
+def test_custom_policy_goes_through_report_merge_verify_and_plot(results_dir, tmp_path, capsys):
+    from jaxmtt.experiments.tracking_report import tracking_rows
+
+    results = load_results(results_dir)
+    assert results.policies == ["base", CUSTOM]  # the name as given on the command line
+    east = results.trial(CUSTOM, 0)
+    # the custom policy did fly: every commanded velocity after the first epoch points east
+    v0 = np.array([a.v0 for a in results.scenario.agents])
+    assert np.allclose(east["control"][1:, :, 0], v0) and np.allclose(east["control"][1:, :, 1], 0)
+    # report: the custom policy in the OSPA table, the paired differences and tracking metrics
+    capsys.readouterr()
+    assert main(["report", str(results_dir), "--out", str(tmp_path / "r.md")]) == 0
+    text = capsys.readouterr().out
+    rows = [ln for ln in text.splitlines() if ln.startswith(f"| {CUSTOM} |")]
+    assert len(rows) == 3, text  # summary table, paired differences against base, metrics
+    (row,) = [r for r in tracking_rows(results) if r["policy"] == CUSTOM]
+    cells = [c.strip() for c in rows[2].strip("|").split("|")]
+    assert cells[1] == "2" and cells[3].startswith(f"{row['gospa']:.2f}")
+    assert cells[7].startswith(f"{row['switches']:.2f}")
+    assert "label switches" in text and "GOSPA loc" in text
+    # merge into a new directory: byte-identical trial files, then verify and plot it
+    merged = tmp_path / "merged"
+    assert main(["merge", str(results_dir), "--out", str(merged)]) == 0
+    a = (results_dir / "trials" / CUSTOM / "00001.npz").read_bytes()
+    assert (merged / "trials" / CUSTOM / "00001.npz").read_bytes() == a
+    assert main(["verify", str(merged)]) == 0
+    figs = tmp_path / "figs"
+    args = ["plot", str(merged), "--policy", CUSTOM, "--out", str(figs), "--formats", "png"]
+    assert main([*args, "--no-gif", "--dpi", "40"]) == 0
+    stem = "jaxmtt_test_custom_policies_fly_east"
+    assert {p.name for p in figs.iterdir()} == {
+        "scenario.png",
+        "ospa.png",
+        "metrics.png",
+        f"trial_{stem}_00000.png",
+        f"ospa_uavs_{stem}.png",
+    }
+    # an import path that does not resolve is refused before anything runs
+    capsys.readouterr()
+    assert main(["run", "--policy", "base,no_such_module_xyz:f", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "no_such_module_xyz" in err and "PYTHONPATH" in err and not (tmp_path / "x").exists()
+
+
+def test_figures_stay_inside_their_axes():
+    # a target starting on the map's left edge and walking right: its label "T1" would point
+    # left, out of the map; a UAV starting in a corner: its FoV square is clipped to the axes
+    sc = builtin("parking")
+    sc = dataclasses.replace(
+        sc, agents=(dataclasses.replace(sc.agents[0], start=(-40.0, 80.0)), *sc.agents[1:])
+    )
+    S = 11
+    x0 = sc.map.x_range[0]
+    truth = np.zeros((S, 2, 2))
+    truth[:, 0, 0] = x0 + np.linspace(0.0, 30.0, S)
+    truth[:, 0, 1] = 30.0
+    truth[:, 1] = [50.0, 50.0]
+    fig = scenario_figure(sc, truth, np.ones((S, 2), bool))
+    (ax,) = fig.axes
+    fig.draw_without_rendering()
+    frame = ax.get_window_extent()
+    (label,) = [t for t in ax.texts if t.get_text() == "T1"]
+    box = label.get_window_extent()
+    assert frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 <= box.y1 <= frame.y1
+    (fov,) = _by_gid(ax, "fov-0", Rectangle)
+    assert fov.get_clip_on() and fov.get_clip_box().bounds == ax.bbox.bounds
+    legend = ax.get_legend().get_window_extent()
+    assert legend.x0 >= frame.x1  # the legend is beside the map, not on it
+    # the hand-off shading is not grey: the base policy's grey band stays apart from it
+    fig = ospa_figure({"policies": {"base": {"time_s": [20.0], "ospa_mean": [1.0],
+                                             "ospa_ci95": [0.5], "trials": 2}}})  # fmt: skip
+    (shade,) = _by_gid(fig.axes[0], "handoff")
+    r, g, b, _ = shade.get_facecolor()
+    assert max(r, g, b) - min(r, g, b) > 0.05

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from jaxmtt.cli_help import HelpFormatter, examples
 from jaxmtt.experiments.manifest import MANIFEST_NAME, Manifest, rel_name
 from jaxmtt.experiments.results import (
     check_trial_file,
@@ -39,7 +40,7 @@ def verify_directory(root: str | Path, *, record: bool = False) -> tuple[int, li
             file is named).
     """
     from jaxmtt.experiments.executor import layout_problem, trial_layout
-    from jaxmtt.planning.policies import POLICY_NAMES
+    from jaxmtt.planning.policies import resolve_policy
 
     results = load_results(root, verify=False)
     root = results.root
@@ -53,7 +54,9 @@ def verify_directory(root: str | Path, *, record: bool = False) -> tuple[int, li
                 ok += 1
                 continue
             if record and data is not None and why.startswith("not recorded"):
-                if p not in POLICY_NAMES:
+                try:
+                    resolve_policy(p)  # built in, registered or an importable module:function
+                except ValueError:
                     problems.append(f"{path}: {why}, and {p!r} is not a known policy")
                     continue
                 try:
@@ -96,6 +99,11 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> None:
         f"DIR/{MANIFEST_NAME}. Every file that differs is named, with exit status 2; rerunning "
         "`jaxmtt run` with the same settings into DIR recomputes them. `report`, `plot` and "
         "`merge` run the same check first.",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            "jaxmtt verify runs/paper",
+            "jaxmtt verify --record runs/old           # adopt files an older jaxmtt wrote",
+        ),
     )
     p.add_argument("dir", metavar="DIR", help="results directory")
     p.add_argument(

@@ -7,17 +7,23 @@ the handler imports :mod:`jaxmtt.plots.figures`, which draws on
 Files written to ``--out`` (default ``DIR/figures``), one per format for the figures:
 
 * ``scenario.<fmt>``: the map, vegetation, initial FoVs and the chosen trial's truth (fig. 1);
-* ``trial_<policy>_<trial>.<fmt>``: the chosen trial (fig. 2);
+* ``trial_<policy>_<trial>.<fmt>``: the chosen trial (fig. 2; ``<policy>`` through
+  :func:`file_stem`);
 * ``ospa.<fmt>``: fleet OSPA over time of every policy in DIR (fig. 3);
+* ``metrics.<fmt>``: OSPA beside GOSPA and its missed / false parts, every policy;
+* ``ospa_uavs_<policy>.<fmt>``: the chosen policy's OSPA of each UAV's picture;
 * ``trial_<policy>_<trial>.gif``: the chosen trial, one frame per epoch (unless ``--no-gif``).
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from pathlib import Path
+
+from jaxmtt.cli_help import HelpFormatter, examples
 
 #: Policies tried, in order, when ``--policy`` is not given (the best planner first).
 DEFAULT_POLICY_ORDER = ("agent-by-agent", "all-at-once", "greedy", "base")
@@ -32,6 +38,15 @@ GIF_DPI = 80
 GIF_FPS = 4.0
 
 DPI_RANGE = (20, 1200)
+
+
+def file_stem(policy: str) -> str:
+    """A policy name in a file name: ``mypkg.policies:fly_east`` -> ``mypkg.policies_fly_east``.
+
+    Characters other than letters, digits, ``.``, ``_`` and ``-`` become ``_`` (a custom policy's
+    import path holds a ``:``, which some file systems refuse).
+    """
+    return re.sub(r"[^A-Za-z0-9._-]", "_", policy)
 
 
 def parse_formats(text: str) -> list[str]:
@@ -116,7 +131,7 @@ def plot_command(args: argparse.Namespace) -> int:
 
     scenario = results.scenario
     arrays = results.trial(policy, trial)
-    name = f"trial_{policy}_{trial:05d}"
+    name = f"trial_{file_stem(policy)}_{trial:05d}"
     t0 = time.perf_counter()
 
     def done(paths: list[Path]) -> None:  # progress: every file as soon as it is written
@@ -133,6 +148,13 @@ def plot_command(args: argparse.Namespace) -> int:
     handoff = (15.0, 35.0) if scenario.name.startswith("parking") else None
     fig = figures.ospa_figure(results, handoff=handoff)
     done(figures.save_figure(fig, out / "ospa", formats, dpi=args.dpi))
+
+    from jaxmtt.plots import metrics_figures
+
+    fig = metrics_figures.metrics_figure(results, handoff=handoff)
+    done(figures.save_figure(fig, out / "metrics", formats, dpi=args.dpi))
+    fig = metrics_figures.agent_ospa_figure(results, policy, handoff=handoff)
+    done(figures.save_figure(fig, out / f"ospa_uavs_{file_stem(policy)}", formats, dpi=args.dpi))
 
     if not args.no_gif:
         frames = scenario.sim.epochs
@@ -179,9 +201,17 @@ def add_plot_parser(subparsers: argparse._SubParsersAction) -> None:
         help="draw the paper's figures and a trial GIF from a results directory",
         description="Draw the figures of a results directory written by `jaxmtt run --out DIR`: "
         "the scenario (paper fig. 1), one trial's UAV paths, FoVs and tracks (fig. 2), the fleet "
-        "OSPA over time of every policy with 95% confidence bands (fig. 3), and an animated GIF "
-        "of the trial (one frame per epoch). For the parking-lot scenarios the OSPA figure shades "
-        "the paper's target hand-off window, t = 15-35 s. The paths written are printed.",
+        "OSPA over time of every policy with 95% confidence bands (fig. 3), OSPA beside GOSPA "
+        "and its missed / false parts (metrics), the chosen policy's OSPA per UAV "
+        "(ospa_uavs_<policy>), and an animated GIF of the trial (one frame per epoch). For the "
+        "parking-lot scenarios the OSPA figures shade the paper's target hand-off window, "
+        "t = 15-35 s. The paths written are printed.",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            "jaxmtt plot runs/paper                      # every figure, DIR/figures",
+            "jaxmtt plot runs/paper --policy base --trial 3 --formats png --no-gif",
+            "jaxmtt plot runs/paper --out figs --formats svg --dpi 300",
+        ),
     )
     p.add_argument("dir", metavar="DIR", help="results directory (from `jaxmtt run --out DIR`)")
     p.add_argument(
