@@ -306,8 +306,6 @@ TRAJS_EDGE[2, 1, 2, :2] = (30.0, 17.0)
 @pytest.mark.parametrize("impl", ["reference", "fused"])
 @pytest.mark.parametrize("reward", ["info_trace", "pos_cov_trace"])
 def test_edge_geometry_matches_numpy_loop(x64, impl, reward):
-    if impl == "fused" and not _HAS_FUSED:
-        pytest.skip("jaxmtt/planning/fused.py does not exist yet")
     sc = make_scenario(reward=reward, comm_range=22.0, weights="metropolis")
     assert np.all(START[1] + U_EDGE[1, 1] == TRAJS_EDGE[0, 1, 3, :2])  # distance exactly 0
     assert ref.in_fov(START[0], TRAJS_EDGE[1, 1, 0], BASE.agents[0].sensor.fov)
