@@ -34,7 +34,17 @@ def x64():
 _LONG_FIRST = ("test_experiments.py", "test_benchmarks.py", "test_notebooks.py", "test_cli_run.py")
 
 
+#: Modules whose module-scoped fixture compiles a trial program: their tests run in one xdist
+#: worker (``--dist loadgroup`` in pyproject's addopts), so the fixture is computed once, not
+#: once per worker.
+_ONE_WORKER = ("test_plots.py", "test_closed_loop.py", "test_policies.py", "test_integrity.py")
+
+
 def pytest_collection_modifyitems(config, items):
-    """Order the collected tests: long modules first, otherwise unchanged (a stable sort)."""
+    """Order the collected tests: long modules first, otherwise unchanged (a stable sort); keep
+    the tests of the :data:`_ONE_WORKER` modules together."""
     rank = {name: i for i, name in enumerate(_LONG_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+    for item in items:
+        if item.path.name in _ONE_WORKER:
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
