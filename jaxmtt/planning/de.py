@@ -58,6 +58,7 @@ __all__ = [
     "init",
     "init_state",
     "maximize",
+    "maximize_with_initial",
     "minimize",
     "minimize_with_history",
     "polar_bounds",
@@ -400,25 +401,31 @@ def _run(
     settings: DESettings,
     seeds: Float[Array, "S D"] | None,
     record: bool,
-) -> tuple[DEState, DEState | None]:
+) -> tuple[DEState, DEState | None, Float[Array, " P"]]:
+    """The generations, and the initial population's evaluation, as ONE ``lax.scan``.
+
+    Step 0 evaluates the initial population, step ``g >= 1`` generation ``g``, so ``fn`` (the
+    planner's whole Q-value kernel) is traced and compiled once instead of twice. Step 0
+    "tells" the initial population to a placeholder state whose fitness is ``+inf`` (every
+    member is accepted, the best tracked as in :func:`init_state`), which gives exactly
+    :func:`init_state`'s state. Returns ``(final, history or None, initial fitness)``.
+    """
     lower, upper = _as_bounds(lower, upper)
     keys = jax.random.split(key, settings.generations + 1)
     pop = init(keys[0], lower, upper, settings, seeds=seeds)
-    state0 = init_state(pop, fn(pop))
+    inf = jnp.full(pop.shape[:1], jnp.inf, pop.dtype)
+    before = DEState(pop, inf, pop[0], inf[0], -jnp.ones((), jnp.int32))
 
-    def generation(state: DEState, k: jax.Array) -> tuple[DEState, DEState | None]:
-        trial = ask(k, state, lower, upper, settings)
+    def step(state: DEState, xs) -> tuple[DEState, tuple]:
+        g, k = xs
+        trial = jnp.where(g == 0, pop, ask(k, state, lower, upper, settings))
         new = tell(state, trial, fn(trial), settings)
-        return new, (new if record else None)
+        return new, ((new if record else None), new.fitness)
 
-    if settings.generations == 0:  # (a zero-length scan fails under disable_jit)
-        empty = jax.tree.map(lambda a: jnp.zeros((0, *a.shape), a.dtype), state0)
-        state, hist = state0, (empty if record else None)
-    else:
-        state, hist = jax.lax.scan(generation, state0, keys[1:])
-    if record:
-        hist = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), state0, hist)
-    return state, hist
+    # keys[0] made the initial population; step 0's ``ask`` is discarded
+    xs = (jnp.arange(settings.generations + 1), keys)
+    state, (hist, fitness) = jax.lax.scan(step, before, xs)
+    return state, hist, fitness[0]
 
 
 def minimize(
@@ -467,7 +474,7 @@ def minimize_with_history(
         :class:`DEState` whose leaves have a leading axis of ``generations + 1`` (index 0 is the
         initial population, index ``g`` the state after generation ``g``).
     """
-    state, hist = _run(key, fn, lower, upper, settings, seeds, record=True)
+    state, hist, _ = _run(key, fn, lower, upper, settings, seeds, record=True)
     assert hist is not None
     return state, hist
 
@@ -501,8 +508,29 @@ def maximize(
     Returns:
         The final :class:`DEState`, in the maximisation sign.
     """
-    state = minimize(key, lambda pop: -fn(pop), lower, upper, settings, seeds=seeds)
-    return state._replace(fitness=-state.fitness, best_f=-state.best_f)
+    return maximize_with_initial(key, fn, lower, upper, settings, seeds=seeds)[0]
+
+
+def maximize_with_initial(
+    key: jax.Array,
+    fn: PopulationFn,
+    lower: Float[Array, " D"],
+    upper: Float[Array, " D"],
+    settings: DESettings,
+    *,
+    seeds: Float[Array, "S D"] | None = None,
+) -> tuple[DEState, Float[Array, " P"]]:
+    """:func:`maximize`, also returning ``fn`` of the initial population (same evaluation).
+
+    With ``seeds``, ``initial[:S]`` is the objective of the seeds (as clipped to the box): the
+    planner's Q-value of the action it started from, without tracing ``fn`` a second time.
+
+    Returns:
+        ``(final, initial)``: the same state as :func:`maximize` with the same key, and the
+        maximised objective of each initial member ``[P]`` (NaN reported as ``-inf``).
+    """
+    state, _, f0 = _run(key, lambda pop: -fn(pop), lower, upper, settings, seeds, record=False)
+    return state._replace(fitness=-state.fitness, best_f=-state.best_f), -f0
 
 
 # ---------------------------------------------------------------------------------------------

@@ -145,9 +145,11 @@ def optimise_agents(key, state, params, scenario, base_u, *, reward: RewardFn | 
             return q_values_from_samples(trajs, scan_keys, inputs, U, scenario, reward=reward)
 
         seed = de.velocity_to_polar(u[i][None], heading_center=center)[None, :]
-        res = de.maximize(k_de, fitness, lower, upper, settings, seeds=seed)
+        # the seed's Q comes from the DE's own evaluation of its initial population: the
+        # Q-value kernel is traced and compiled once per decision
+        res, q_init = de.maximize_with_initial(k_de, fitness, lower, upper, settings, seeds=seed)
         u_new = u.at[i].set(de.polar_to_velocity(res.best_x)[0])
-        return u_new, (fitness(seed)[0], res.best_f)
+        return u_new, (q_init[0], res.best_f)
 
     u, (q_before, q_after) = jax.lax.scan(turn, base_u, jnp.arange(n))
     return u, q_before, q_after
@@ -214,8 +216,8 @@ def all_at_once_decide(scenario: Scenario, *, reward: RewardFn | None = None) ->
             )
 
         seed = de.velocity_to_polar(base_u, heading_center=center)[None, :]
-        res = de.maximize(k_de, fitness, lower, upper, settings, seeds=seed)
-        return de.polar_to_velocity(res.best_x), fitness(seed)[0], res.best_f
+        res, q_init = de.maximize_with_initial(k_de, fitness, lower, upper, settings, seeds=seed)
+        return de.polar_to_velocity(res.best_x), q_init[0], res.best_f
 
     decide.optimise = optimise_joint  # (u, q_base, q_best) for tests and diagnostics
     return decide
