@@ -7,7 +7,7 @@ flattened (candidate x sample) batch ``B = P * S``; agents and tracks are leadin
 complement) are closed forms, the paper's ``R^-1 = G diag(1/a, 1/b) G^T / alpha`` is written with
 ``cos, sin = dx/d, dy/d``, and the consensus is the precomputed ``A = W^L`` applied by broadcasting.
 XLA then compiles the whole rollout into a few fused element-wise loops over ``B`` — no batched
-tiny matmuls, no LAPACK calls. The horizon steps after the first are a ``lax.scan`` kept rolled
+tiny matmuls, no LAPACK calls. The horizon's steps are one ``lax.scan`` kept rolled
 (see ``_UNROLL``): the loop boundary stops XLA from recomputing the step's producers in every
 consumer; the per-agent path carries the beliefs before consensus for the same reason.
 
@@ -136,7 +136,7 @@ def _sym4_from_dense(m: Float[Array, "... 4 4"]) -> Sym4:
     )
 
 
-#: Horizon steps after the first run as a ``lax.scan`` that is NOT unrolled: the loop boundary
+#: The horizon's steps run as a ``lax.scan`` that is NOT unrolled: the loop boundary
 #: makes XLA materialise the step's state. Unrolled, XLA CPU fuses every step's outputs into its
 #: consumers and recomputes shared producers (the whole update chain, broadcast over agents) in
 #: each of them: 3.4x slower for the shared path at the paper's settings (2.3 vs 8.1 ms).
@@ -310,7 +310,7 @@ def _q_shared(trajs, inputs, first_actions, scenario, *, weight: float):
     v_max = params.v_max[:, None]
     cams = params.cams
 
-    def prepare(carry):
+    def prepare(carry, first):
         return None
 
     def base_of(carry, aux):
@@ -335,50 +335,56 @@ def _q_shared(trajs, inputs, first_actions, scenario, *, weight: float):
         total = total + jnp.sum(jnp.where(valid[0], per, 0.0), axis=0)
         return (px, py, cov, mean, tr_om, total)
 
-    carry = (px, py, cov, mean, None, jnp.zeros((P * S,), dtype))
-    carry = advance(carry, None, ys[1, :, 0], ys[1, :, 1], vis[1], ux, uy)
+    tr_om = jnp.zeros(cov.pp.a.shape, dtype)  # read by base_of at step 0 only (discarded)
+    carry = (px, py, cov, mean, tr_om, jnp.zeros((P * S,), dtype))
     carry = _map(lambda a: jnp.broadcast_to(a, (*a.shape[:-1], P * S)), carry)
-    carry = _rest_of_horizon(carry, ys, vis, ux, uy, m, (prepare, base_of, advance))
+    carry = _horizon(carry, ys, vis, ux, uy, m, (prepare, base_of, advance))
     px, py, cov, _, _, total = carry
     total = total - _terminal(ys[-1], vis[-1], cov.pp.a + cov.pp.d, px, py, params, pl)
     return jnp.mean(total.reshape(P, S), axis=1)
 
 
-def _rest_of_horizon(carry, ys, vis, ux, uy, m: int, fns):
-    """The imagined steps after the first: ``advance`` with the base policy's action.
+def _horizon(carry, ys, vis, ux, uy, m: int, fns):
+    """The ``K`` imagined steps: ``advance`` with the candidate's action, then the base policy's.
 
-    ``fns = (prepare, base_of, advance)``: ``aux = prepare(carry)`` (what a step needs first, e.g.
-    the consensus of the previous step), ``base_of(carry, aux)`` the base action, and
-    ``advance(carry, aux, yx, yy, vk, ax, ay)`` one step. ``m = 1``: one step per control period,
-    the base action recomputed at every step. ``m > 1``: the action is held for the ``m`` steps
-    of a period (the candidate's in the first period) and recomputed at the start of each later
-    one. A rolled ``lax.scan`` either way (``_UNROLL``).
+    ``fns = (prepare, base_of, advance)``: ``aux = prepare(carry, first)`` (what a step needs
+    first, e.g. the consensus of the previous step; ``first`` is true at step 0),
+    ``base_of(carry, aux)`` the base action, and ``advance(carry, aux, yx, yy, vk, ax, ay)`` one
+    step. ``m = 1``: one step per control period, the base action recomputed at every step after
+    the first. ``m > 1``: the action is held for the ``m`` steps of a period (the candidate's in
+    the first period) and recomputed at the start of each later one.
+
+    ONE rolled ``lax.scan`` over all ``K`` steps (``_UNROLL``), the first included: the step is
+    traced and compiled once (a separate first step doubled the kernel's compile time). Step 0's
+    base action is computed and discarded (a few percent of one step).
     """
     prepare, base_of, advance = fns
     K = ys.shape[0] - 1
-    if K == 1:
-        return carry
-    xs = (ys[2:, :, 0], ys[2:, :, 1], vis[2:])
+    xs = (ys[1:, :, 0], ys[1:, :, 1], vis[1:])
+    first = jnp.arange(K) == 0
     if m == 1:
 
         def step(c, x):
-            aux = prepare(c)
-            return advance(c, aux, *x, *base_of(c, aux)), None
+            yx, yy, vk, is_first = x
+            aux = prepare(c, is_first)
+            bx, by = base_of(c, aux)
+            ax, ay = jnp.where(is_first, ux, bx), jnp.where(is_first, uy, by)
+            return advance(c, aux, yx, yy, vk, ax, ay), None
 
-        return jax.lax.scan(step, carry, xs, unroll=_UNROLL)[0]
-    fresh = jnp.arange(1, K) % m == 0  # the step starts a control period
+        return jax.lax.scan(step, carry, (*xs, first), unroll=_UNROLL)[0]
+    fresh = (jnp.arange(K) % m == 0) & ~first  # the step starts a later control period
 
     def held(c, x):
         state, (hx, hy) = c
-        yx, yy, vk, new = x
-        aux = prepare(state)
+        yx, yy, vk, is_first, new = x
+        aux = prepare(state, is_first)
         bx, by = base_of(state, aux)
         ax, ay = jnp.where(new, bx, hx), jnp.where(new, by, hy)
         return (advance(state, aux, yx, yy, vk, ax, ay), (ax, ay)), None
 
     shape = carry[0].shape
     hold = (jnp.broadcast_to(ux, shape), jnp.broadcast_to(uy, shape))
-    return jax.lax.scan(held, (carry, hold), (*xs, fresh), unroll=_UNROLL)[0][0]
+    return jax.lax.scan(held, (carry, hold), (*xs, first, fresh), unroll=_UNROLL)[0][0]
 
 
 def _terminal(y, vis, pos_trace, px, py, params, pl):
@@ -530,9 +536,10 @@ def _q_per_agent(
     # agent's entries n times, reads materialised arrays (the loop boundary) instead of
     # recomputing their producers; a step is: mix and reward the previous step, then act,
     # move, predict and observe
-    def prepare(carry):
+    def prepare(carry, first):
         px, py, omega, q, _ = carry
-        return mix_reward(px, py, omega, q)
+        # step 0 starts from the planning belief itself (nothing to mix, no reward yet)
+        return jax.lax.cond(first, lambda: aux0, lambda: mix_reward(px, py, omega, q))
 
     def base_of(carry, aux):
         cov, omega, q, _ = aux
@@ -547,10 +554,10 @@ def _q_per_agent(
         cov, omega, q, r = aux
         return (*observe(px, py, cov, omega, q, yx, yy, vk, ax, ay), total + r)
 
-    px, py, omega, q = observe(px, py, cov, omega, q, ys[1, :, 0], ys[1, :, 1], vis[1], ux, uy)
-    carry = (px, py, *_map(lambda a: jnp.broadcast_to(a, (n, T, B)), (omega, q)))
-    carry = (*carry, jnp.zeros((B,), dtype))
-    carry = _rest_of_horizon(carry, ys, vis, ux, uy, m, (prepare, base_of, advance))
+    cov, omega, q = _map(lambda a: jnp.broadcast_to(a, (n, T, B)), (cov, omega, q))
+    aux0 = (cov, omega, q, jnp.zeros((B,), dtype))
+    carry = (px, py, omega, q, jnp.zeros((B,), dtype))
+    carry = _horizon(carry, ys, vis, ux, uy, m, (prepare, base_of, advance))
     px, py, omega, q, total = carry
     cov, _, _, r = mix_reward(px, py, omega, q)
     pos_trace = _lsum(cov.pp.a + cov.pp.d, 0) / n  # fleet mean [T, B]
