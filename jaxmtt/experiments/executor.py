@@ -211,13 +211,13 @@ def trial_program(shape: Scenario, policy: str) -> Callable:
 
     from jaxmtt.numbers import fill
     from jaxmtt.planning.policies import make_policy
-    from jaxmtt.sim.closed_loop import simulate
+    from jaxmtt.sim.closed_loop import simulate, trial_compiler_options
 
     def run(key, truth, numbers):
         sc = fill(shape, numbers)
         return simulate(key, sc, make_policy(policy, sc), truth=truth)
 
-    return jax.jit(run)
+    return jax.jit(run, compiler_options=trial_compiler_options(policy))
 
 
 def trial_function(scenario: Scenario, policy: str, seed: int) -> Callable:
@@ -295,9 +295,10 @@ def _compiled(shape: Scenario, policy: str, batch: int, truth_avals: _Avals, num
     """The compiled trial (``batch == 1``) or batch-of-trials program and its compile time."""
     import jax
 
-    from jaxmtt.sim.closed_loop import trial_key
+    from jaxmtt.sim.closed_loop import trial_compiler_options, trial_key
 
     fn = trial_program(shape, policy)
+    options = trial_compiler_options(policy)
     truth_aval, numbers_aval = truth_avals.tree(), number_avals.tree()
     _listen_for_cache_hits()
     hits = _CACHE_HITS[0]
@@ -310,7 +311,8 @@ def _compiled(shape: Scenario, policy: str, batch: int, truth_avals: _Avals, num
             lambda a: jax.ShapeDtypeStruct((batch, *a.shape), a.dtype), truth_aval
         )
         devices = jax.local_devices()
-        vmapped = jax.vmap(fn, in_axes=(0, 0, None))
+        # the program's own function: a nested jit may not carry compiler options
+        vmapped = jax.vmap(fn.__wrapped__, in_axes=(0, 0, None))
         if len(devices) > 1:
             from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
@@ -320,7 +322,7 @@ def _compiled(shape: Scenario, policy: str, batch: int, truth_avals: _Avals, num
             vfn = jax.jit(vmapped, in_shardings=(shard, shard, rep), out_shardings=shard)
         else:
             vfn = jax.jit(vmapped)
-        compiled = vfn.lower(keys, truths, numbers_aval).compile()
+        compiled = vfn.lower(keys, truths, numbers_aval).compile(options)
     dt = time.perf_counter() - t0
     _compiled_keys.add((shape, policy, batch, truth_avals, number_avals))
     loaded = _CACHE_HITS[0] > hits

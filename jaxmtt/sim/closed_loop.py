@@ -196,3 +196,34 @@ def simulate(
 def trial_key(seed: int, trial: int | Int[Array, ""]) -> jax.Array:
     """The key of trial ``trial`` of an experiment with seed ``seed``."""
     return jax.random.fold_in(jax.random.PRNGKey(seed), trial)
+
+
+#: XLA options of the trial program without planning (``base``) on a CPU: XLA CPU's elemental
+#: IR emitters instead of its newer MLIR fusion emitters. Measured on the 2-core machine
+#: (``benchmarks/README.md``, "Compile time"): the base trial compiles in ~40 % less CPU time at
+#: the same run time. The planners' programs keep the defaults: with these emitters their fused
+#: Q-value kernel runs ~20 % slower at the planner's population of 16.
+BASE_CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+def trial_compiler_options(policy: str) -> dict | None:
+    """XLA compiler options of the trial program of ``policy`` (None: XLA's defaults).
+
+    :data:`BASE_CPU_COMPILER_OPTIONS` for ``base`` on a CPU backend whose XLA accepts them
+    (checked once by compiling a trivial function), else None. Part of the persistent
+    compilation cache's key, like any compile option.
+    """
+    if policy != "base" or jax.default_backend() != "cpu" or not _base_options_supported():
+        return None
+    return dict(BASE_CPU_COMPILER_OPTIONS)
+
+
+def _base_options_supported() -> bool:
+    if not hasattr(_base_options_supported, "ok"):
+        try:
+            jax.jit(lambda x: x + 1).lower(jnp.zeros(())).compile(dict(BASE_CPU_COMPILER_OPTIONS))
+            ok = True
+        except Exception:  # an XLA without the option: "No such compile option"
+            ok = False
+        _base_options_supported.ok = ok  # type: ignore[attr-defined]
+    return _base_options_supported.ok  # type: ignore[attr-defined]
