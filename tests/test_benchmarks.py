@@ -19,7 +19,14 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-SCRIPTS = ("bench_q", "bench_decision", "bench_tracker", "bench_scaling", "bench_experiment")
+SCRIPTS = (
+    "bench_q",
+    "bench_decision",
+    "bench_tracker",
+    "bench_scaling",
+    "bench_experiment",
+    "bench_compile",
+)
 
 
 def _recorded(script):
@@ -95,6 +102,17 @@ def test_bench_decision_json():
         assert r["compile_s"] > 0 and r["trial_median_s"] > 0
         assert isinstance(r["planning_ms_per_epoch"], float)
     assert ep["results"][0]["policy"] == "base" and ep["results"][0]["planning_ms_per_epoch"] == 0
+
+
+def test_bench_compile_json():
+    doc = _recorded("compile")
+    _check_metadata(doc, "bench_compile", quick=False)
+    for case in ("default_job", "edited_rerun"):
+        row = doc[case]
+        assert 0 < row["min_s"] <= row["median_s"] <= row["max_s"] and row["runs"]
+    assert set(doc["trial_programs"]) == {"base", "greedy", "agent-by-agent", "all-at-once"}
+    for row in doc["trial_programs"].values():
+        assert row["trace_s"] > 0 and row["compile_s"] > 0 and row["hlo_ops"] > 0
 
 
 def test_bench_tracker_json():
