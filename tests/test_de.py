@@ -672,3 +672,26 @@ def test_determinism_and_jit_equals_eager():
     for x, y in zip(a, e, strict=True):  # equal up to float32 rounding of fused operations
         np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
     assert int(a.generation) == int(e.generation) == 3
+
+
+@pytest.mark.jitted
+def test_fn_traced_once_and_initial_fitness_is_the_seeds_value():
+    """The initial evaluation is step 0 of the generation scan: ``fn`` is traced once (the
+    planner's Q kernel compiles once per DE), and ``maximize_with_initial`` reports ``fn`` of
+    the initial population, the seed first."""
+    traced = []
+
+    def fn(pop):
+        traced.append(pop.shape)
+        return -jnp.sum((pop - 0.3) ** 2, axis=-1)
+
+    lo, hi = jnp.zeros(2), jnp.ones(2)
+    s = DESettings(population=8, generations=5)
+    seed = jnp.array([[0.9, 0.1]])
+    run = jax.jit(lambda k: de.maximize_with_initial(k, fn, lo, hi, s, seeds=seed))
+    st, f0 = run(jax.random.key(3))
+    assert len(traced) == 1
+    pop0 = de.init(jax.random.split(jax.random.key(3), s.generations + 1)[0], lo, hi, s, seeds=seed)
+    np.testing.assert_allclose(f0, fn(pop0), rtol=1e-6)
+    assert float(f0[0]) == pytest.approx(float(fn(seed)[0]), rel=1e-6)
+    assert float(st.best_f) >= float(jnp.max(f0))
