@@ -79,7 +79,11 @@ def filtered() -> Iterator[None]:
         yield
     finally:
         sys.stderr.flush()
-        os.dup2(original, 2)  # closes the pipe's last write end: the pump drains and ends
-        thread.join(timeout=5.0)
-        os.close(original)
+        os.dup2(original, 2)  # our write end is closed: the pump drains and ends at EOF ...
+        # ... unless worker processes that are still exiting hold the pipe too: then the daemon
+        # pump keeps forwarding their last lines (to ``original``, left open) instead of making
+        # the command wait for them.
+        thread.join(timeout=0.2)
+        if not thread.is_alive():
+            os.close(original)
         _TTY.pop()
