@@ -813,6 +813,23 @@ def _claim_directory(
     write_json(path, {**ident, "config": scenario.to_dict(resolved=True)})
 
 
+#: A run of at most this much work (trials, a planning policy's trial counting
+#: :data:`PLANNER_WEIGHT`) runs in this process by default: a worker process costs about 4 s to
+#: start (imports, tracing, loading the program from the cache), more than it saves on a few
+#: base-policy trials (0.5 s each; measured on the 2-core CPU, 3 alternating runs each: the
+#: default job 19.1 s median with 2 workers -> 15.3 s in this process with a cold cache,
+#: 12.5 -> 11.2 s with a warm cache and one number edited; benchmarks/README.md).
+SMALL_RUN = 12
+#: How many base-policy trials a trial of a planning (or custom) policy counts for.
+PLANNER_WEIGHT = 6
+
+
+def small_run(policies: Sequence[str], trials: int, sweep_axes: int = 0) -> bool:
+    """Whether the default ``--workers`` is 1 (this process): a small run without a sweep."""
+    work = sum(trials * (1 if p == "base" else PLANNER_WEIGHT) for p in policies)
+    return sweep_axes == 0 and work <= SMALL_RUN
+
+
 def _parse_policies(text: str) -> list[str]:
     from jaxmtt.planning.policies import POLICY_NAMES, resolve_policy
 
@@ -859,6 +876,8 @@ def run_command(args) -> int:
         import jax
 
         workers = default_workers() if jax.default_backend() == "cpu" else 1
+        if small_run(policies, args.trials, len(args.sweep)):
+            workers = 1
     out = Path(args.out) if args.out else None
     if args.ray_address and args.backend != "ray":
         raise ValueError("--ray-address needs --backend ray")
@@ -1038,7 +1057,9 @@ def add_run_parser(subparsers) -> None:
         type=int,
         default=None,
         metavar="W",
-        help="worker processes that run trials in parallel (default: one per core); 1 runs "
+        help="worker processes that run trials in parallel (default: one per core, but 1 for a "
+        f"small run: at most {SMALL_RUN} base-policy trials, a planning policy's trial counting "
+        f"{PLANNER_WEIGHT}, no sweep); 1 runs "
         "everything in this process. Workers share JAX's persistent compilation cache "
         "(JAXMTT_CACHE_DIR, default ~/.cache/jaxmtt/xla; 'off' disables it), so each policy is "
         "compiled once. With --backend ray: the CPUs of the local Ray instance",
