@@ -193,3 +193,13 @@ def test_progress_off_a_terminal_prints_plain_lines(capsys, monkeypatch):
     assert lines[0] == "base: compiling the trial program"
     assert lines[1].startswith("base: 1/3 trials") and "ETA 2.0 s" in lines[1]
     assert lines[2].startswith("greedy: 3/3 trials") and len(lines) == 3
+
+
+def test_small_runs_default_to_this_process():
+    from jaxmtt.experiments.run import small_run
+
+    assert small_run(["base"], 10)  # the README's default job
+    assert small_run(["base", "greedy"], 1) and small_run(["greedy"], 2)
+    assert not small_run(["base"], 13)
+    assert not small_run(["agent-by-agent"], 10)  # long trials: the worker processes pay
+    assert not small_run(["base"], 2, sweep_axes=1)
