@@ -336,11 +336,12 @@ def report_command(args: argparse.Namespace) -> int:
     from jaxmtt.experiments.sweep import read_sweep, sweep_markdown
 
     window = "default" if args.window is None else parse_window(args.window)
-    if read_sweep(args.dir) is not None:
+    doc = read_sweep(args.dir)
+    if doc is not None:
         if window == "default":  # the points share the scenario's name
-            first = read_sweep(args.dir)["points"][0]["dir"]
+            first = doc["points"][0]["dir"]
             window = default_window(load_results(Path(args.dir) / first).scenario)
-        text = sweep_markdown(args.dir, window)
+        text = sweep_markdown(args.dir, doc, window)
         out = Path(args.out) if args.out else Path(args.dir) / "report.md"
         write_bytes(out, text.encode())
         print(text, end="")

@@ -35,7 +35,8 @@ if TYPE_CHECKING:
 SWEEP_FILE = "sweep.json"
 SWEEP_FORMAT = 1
 
-_KEY_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\[(\d+|\*)\])?\Z")
+#: One part of a dotted key: a name, optionally with an index or ``*`` (``agents[1]``).
+_KEY_RE = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+|\*)\])?\Z")
 
 
 @dataclass(frozen=True)
@@ -114,8 +115,8 @@ def _set_path(d: dict[str, Any], key: str, value: float | int) -> None:
     nodes: list[Any] = [d]
     parts = key.split(".")
     for depth, part in enumerate(parts):
-        m = re.match(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+|\*)\])?\Z", part)
-        assert m is not None
+        m = _KEY_RE.match(part)
+        assert m is not None  # parse_sweep checked the key
         name, index = m.group(1), m.group(2)
         last = depth == len(parts) - 1
         nxt: list[Any] = []
@@ -156,13 +157,9 @@ def _check_numeric(key: str, current: Any) -> None:
         )
 
 
-def _format(v: float | int) -> str:
-    return repr(v)
-
-
 def point_name(values: dict[str, float | int]) -> str:
     """The directory name of a point: ``key=value`` pairs joined by commas."""
-    return ",".join(f"{k}={_format(v)}" for k, v in values.items())
+    return ",".join(f"{k}={v!r}" for k, v in values.items())
 
 
 def sweep_points(scenario: Scenario, axes: Sequence[SweepAxis]) -> list[SweepPoint]:
@@ -219,18 +216,18 @@ def read_sweep(path: str | Path) -> dict[str, Any] | None:
     return doc
 
 
-def sweep_rows(root: str | Path, window: tuple[float, float] | None) -> list[dict[str, Any]]:
+def sweep_rows(
+    root: str | Path, doc: dict[str, Any], window: tuple[float, float] | None
+) -> list[dict[str, Any]]:
     """Per point and policy, the report's figures (:func:`jaxmtt.experiments.report.policy_rows`).
 
-    Points without finished trials are skipped. Each row adds the point's ``values`` and ``dir``.
+    ``doc`` is the sweep's document (:func:`read_sweep`). Points without finished trials are
+    skipped. Each row adds the point's ``values`` and ``dir``.
     """
     from jaxmtt.experiments.report import policy_rows
     from jaxmtt.experiments.results import load_results
 
     root = Path(root)
-    doc = read_sweep(root)
-    if doc is None:
-        raise ValueError(f"{root}: no {SWEEP_FILE} (not a sweep's output directory)")
     rows = []
     for pt in doc["points"]:
         d = root / pt["dir"]
@@ -244,14 +241,14 @@ def sweep_rows(root: str | Path, window: tuple[float, float] | None) -> list[dic
     return rows
 
 
-def sweep_markdown(root: str | Path, window: tuple[float, float] | None) -> str:
-    """The report of a sweep: one table row per point and policy."""
+def sweep_markdown(
+    root: str | Path, doc: dict[str, Any], window: tuple[float, float] | None
+) -> str:
+    """The report of a sweep (``doc``: :func:`read_sweep`): one table row per point and policy."""
     from jaxmtt.experiments.report import _fmt_ci, _fmt_pct
 
-    doc = read_sweep(root)
-    assert doc is not None
     keys = [a["key"] for a in doc["axes"]]
-    rows = sweep_rows(root, window)
+    rows = sweep_rows(root, doc, window)
     if not rows:
         raise ValueError(f"{root}: no sweep point has finished trials yet")
     win = "" if window is None else f"mean OSPA, t = {window[0]:g}–{window[1]:g} s | "

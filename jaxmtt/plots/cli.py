@@ -186,7 +186,7 @@ def _plot_sweep(root: Path, doc: dict, args: argparse.Namespace, formats: list[s
     from jaxmtt.plots.sweep import sweep_figure
 
     keys = [a["key"] for a in doc["axes"]]
-    fig = sweep_figure(sweep_rows(root, None), keys)
+    fig = sweep_figure(sweep_rows(root, doc, None), keys)
     out = Path(args.out) if args.out else root / "figures"
     for path in figures.save_figure(fig, out / "sweep", formats, dpi=args.dpi):
         print(path)
