@@ -223,3 +223,30 @@ def test_large_offset_costs(x64):
     ones = np.ones(5, bool)
     for b in range(len(costs)):
         _check_solution(costs[b], ones, ones, out[b], rtol=1e-12)
+
+
+@pytest.mark.jitted
+def test_greedy_shortcut_matches_scipy_and_is_exercised():
+    """Near-diagonal problems (the track-association case) mixed with random ones, vmapped.
+
+    The greedy picks are taken only when they are provably optimal (distinct minima of the
+    smaller side); the rest goes to the auction. Both kinds occur in the batch, and every
+    answer is scipy's optimum.
+    """
+    from jaxmtt.utils.assignment import _greedy
+
+    rng = np.random.default_rng(5)
+    batch = 200
+    costs = _random_costs(rng, batch, CAP, CAP)
+    rows, cols = _random_masks(rng, batch, CAP, CAP)
+    perm = np.stack([rng.permutation(CAP) for _ in range(batch)])
+    clear = np.arange(batch) % 2 == 0  # half: one clear partner per row
+    costs[clear] = 10.0 + costs[clear]
+    for b in np.flatnonzero(clear):
+        costs[b, np.arange(CAP), perm[b]] = rng.random(CAP)
+    _, ok = jax.jit(jax.vmap(_greedy))(jnp.asarray(costs, jnp.float32), rows, cols)
+    ok = np.asarray(ok)
+    assert ok[clear].sum() > ok[~clear].sum() and ok.sum() >= 40 and (~ok).sum() >= 40  # both paths
+    out = jax.jit(jax.vmap(linear_assignment))(jnp.asarray(costs, jnp.float32), rows, cols)
+    for b in range(batch):
+        _check_solution(costs[b], rows[b], cols[b], out[b], rtol=1e-4)

@@ -124,7 +124,13 @@ def associate_tracks(
         cost = jnp.where(same, 0.0, cost)
     big = (min(ta, tb) + 1) * gate_arr
     cost = jnp.where(allowed, cost, big)
-    row_to_col = linear_assignment(cost, ok_a, ok_b, tolerance=1e-3).astype(jnp.int32)
+    # Slots without any allowed partner take no part: they could only absorb disallowed pairs,
+    # whose number is fixed by the number of allowed ones, so the optimal allowed pairs are the
+    # same, and the common case (every track has at most one clear partner) is then solved by
+    # the assignment's greedy shortcut instead of an auction.
+    rows = ok_a & jnp.any(allowed, axis=1)
+    cols = ok_b & jnp.any(allowed, axis=0)
+    row_to_col = linear_assignment(cost, rows, cols, tolerance=1e-3).astype(jnp.int32)
     col = jnp.clip(row_to_col, 0, tb - 1)
     kept = (row_to_col >= 0) & jnp.take_along_axis(allowed, col[:, None], axis=1)[:, 0]
     return jnp.where(kept, row_to_col, -1).astype(jnp.int32)

@@ -228,13 +228,56 @@ def _prepare(
     return cost, row_valid, col_valid
 
 
+def _greedy(
+    cost: Float[Array, "n m"], row_valid: Bool[Array, " n"], col_valid: Bool[Array, " m"]
+) -> tuple[Int[Array, " n"], Bool[Array, ""]]:
+    """The row-wise (or column-wise) minima, and whether they form an optimal assignment.
+
+    When the smaller valid side (rows if ``n_valid <= m_valid``) picks its cheapest valid partner
+    and no partner is picked twice, the picks reach the lower bound ``sum of the side's minima``
+    of every maximal-cardinality assignment: they are an exact optimum. This is the common case
+    of track-to-track association (every track has one clear partner), and it costs a few
+    vector operations instead of an auction.
+    """
+    n, m = cost.shape
+    pair = row_valid[:, None] & col_valid[None, :]
+    big = jnp.finfo(cost.dtype).max
+    c = jnp.where(pair, cost, big)
+    by_rows = jnp.sum(row_valid) <= jnp.sum(col_valid)
+    r_pick = jnp.argmin(c, axis=1).astype(jnp.int32)  # [n] column of each row
+    c_pick = jnp.argmin(c, axis=0).astype(jnp.int32)  # [m] row of each column
+    r_used = row_valid[:, None] & (r_pick[:, None] == jnp.arange(m)[None, :])  # [n, m]
+    c_used = col_valid[None, :] & (c_pick[None, :] == jnp.arange(n)[:, None])  # [n, m]
+    used = jnp.where(by_rows, r_used, c_used)
+    distinct = jnp.all(jnp.sum(used, axis=0) <= 1) & jnp.all(jnp.sum(used, axis=1) <= 1)
+    row_to_col = jnp.where(jnp.any(used, axis=1), jnp.argmax(used, axis=1), -1)
+    return row_to_col.astype(jnp.int32), distinct
+
+
 def _solve(
     cost: Float[Array, "n m"],
     row_valid: Bool[Array, " n"],
     col_valid: Bool[Array, " m"],
     max_iterations: int,
     tolerance: float | None = None,
+    shortcut: bool = False,
 ) -> tuple[Int[Array, " n"], Int[Array, ""], Bool[Array, ""]]:
+    if shortcut:
+        # The auction runs only when the greedy picks are not provably optimal. A while_loop of
+        # at most one pass, not a cond: under vmap a cond computes both branches, while a batched
+        # while_loop runs its body only if some batch member needs it.
+        greedy, ok = _greedy(lax.stop_gradient(cost), row_valid, col_valid)
+
+        def auction(state):
+            # Inputs made to depend on the loop state, so that XLA cannot hoist the auction's
+            # set-up out of the loop (loop-invariant code motion would run it every time).
+            c = jnp.where(state[3], jnp.zeros_like(cost), cost)
+            out, rounds, converged = _solve(c, row_valid, col_valid, max_iterations, tolerance)
+            return out, rounds, converged, jnp.asarray(True)
+
+        init = (greedy, jnp.asarray(0, jnp.int32), jnp.asarray(True), ok)
+        out, rounds, converged, _ = lax.while_loop(lambda s: ~s[3], auction, init)
+        return out, rounds, converged
     n, m = cost.shape
     k = max(n, m)
     dtype = cost.dtype
@@ -323,7 +366,7 @@ def linear_assignment(
     n, m = cost.shape
     if n == 0 or m == 0:
         return jnp.full((n,), -1, dtype=jnp.int32)
-    row_to_col, _, _ = _solve(cost, row_valid, col_valid, max_iterations, tolerance)
+    row_to_col, _, _ = _solve(cost, row_valid, col_valid, max_iterations, tolerance, True)
     return row_to_col
 
 

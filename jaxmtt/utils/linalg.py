@@ -77,4 +77,10 @@ def mahalanobis_sq(
 ) -> Float[Array, ""]:
     """Squared Mahalanobis distance ``(x - m)^T C^{-1} (x - m)``."""
     d = x - mean
+    if cov.shape[-1] == 2:
+        # closed form: (c dx^2 - 2 b dx dy + a dy^2) / (a c - b^2) for C = [[a, b], [b, c]]
+        c = symmetrize(cov)
+        det = c[0, 0] * c[1, 1] - c[0, 1] * c[1, 0]
+        num = c[1, 1] * d[0] ** 2 - 2.0 * c[0, 1] * d[0] * d[1] + c[0, 0] * d[1] ** 2
+        return jnp.where((det > 0) & (c[0, 0] > 0), num / det, jnp.nan)  # NaN if not PD
     return d @ psd_solve(cov, d)
