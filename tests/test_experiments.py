@@ -416,3 +416,74 @@ def test_sweep_points_run_one_program_and_equal_single_runs(
     capsys.readouterr()
     assert main([*args, "--sweep", "agents[*].alpha=0.1"]) == 2
     assert "--sweep needs --out" in capsys.readouterr().err
+
+
+def test_program_key_follows_the_shape_not_the_numbers():
+    from jaxmtt.experiments import program_cache
+    from jaxmtt.numbers import split
+    from jaxmtt.world.scenarios import builtin
+
+    sc = builtin("parking")
+    alpha = dataclasses.replace(sc.agents[0].sensor, alpha=0.2)
+    edited = dataclasses.replace(
+        sc, agents=(dataclasses.replace(sc.agents[0], sensor=alpha), *sc.agents[1:])
+    )
+    longer = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, epochs=sc.sim.epochs + 1))
+    key = program_cache.program_key
+    base = key(split(sc)[0], "base", 1)
+    assert key(split(edited)[0], "base", 1) == base  # a number: the same program
+    assert key(split(longer)[0], "base", 1) != base  # a size
+    assert key(split(sc)[0], "greedy", 1) != base
+    assert key(split(sc)[0], "base", 2) != base
+    names = {
+        p.relative_to(program_cache.Path(program_cache.__file__).parents[1]).as_posix()
+        for p in program_cache._program_sources(
+            program_cache.Path(program_cache.__file__).parents[1]
+        )
+    }
+    assert "consensus/fusion.py" in names and "experiments/executor.py" in names
+    assert "cli.py" not in names and "experiments/report.py" not in names
+
+
+_NO_TRACING_RUN = """
+import sys
+from jaxmtt.experiments import executor
+def refuse(*a, **k):
+    raise AssertionError("the trial program was traced")
+executor.trial_program = refuse
+from jaxmtt.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.jitted
+def test_a_warm_run_loads_the_stored_program_without_tracing(tmp_path, monkeypatch):
+    """A fresh compile is stored; a new process runs it without tracing, to the same bytes."""
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(cache))
+    from jaxmtt.experiments import executor
+
+    executor._compiled.cache_clear()  # this process compiles (and stores) the program
+    args = [*RUN[:-2], "3", "--quiet", "--trials", "2", "--seed", "5", "--workers", "1"]
+    assert main([*args, "--out", str(tmp_path / "first")]) == 0
+    assert len(list((cache / "jaxmtt-programs").glob("*.program"))) == 1
+    proc = subprocess.run(
+        [sys.executable, "-c", _NO_TRACING_RUN, *args, "--out", str(tmp_path / "second")],
+        env=_env(cache),
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert _trial_bytes(tmp_path / "second") == _trial_bytes(tmp_path / "first")
+    # a damaged file is deleted, and the program compiled (or loaded from JAX's cache) again
+    (program,) = (cache / "jaxmtt-programs").glob("*.program")
+    program.write_bytes(b"not a program")
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxmtt", *args, "--out", str(tmp_path / "third")],
+        env=_env(cache),
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert _trial_bytes(tmp_path / "third") == _trial_bytes(tmp_path / "first")
+    assert not program.exists() or program.read_bytes() != b"not a program"

@@ -268,6 +268,10 @@ class _Avals:
 
         return jax.tree.unflatten(self.treedef, list(self.leaves))
 
+    def key(self) -> tuple:
+        """A deterministic description (for :func:`program_cache.program_key`)."""
+        return str(self.treedef), tuple((tuple(a.shape), str(a.dtype)) for a in self.leaves)
+
 
 #: Compile events of :func:`_compiled` in this process (a compile counter for tests and runs):
 #: ``(policy, batch, seconds, loaded_from_persistent_cache)``.
@@ -295,14 +299,27 @@ def _compiled(shape: Scenario, policy: str, batch: int, truth_avals: _Avals, num
     """The compiled trial (``batch == 1``) or batch-of-trials program and its compile time."""
     import jax
 
+    from jaxmtt.experiments import program_cache
+    from jaxmtt.planning.policies import POLICY_NAMES
     from jaxmtt.sim.closed_loop import trial_compiler_options, trial_key
 
-    fn = trial_program(shape, policy)
     options = trial_compiler_options(policy)
+    t0 = time.perf_counter()
+    stored = None
+    if policy in POLICY_NAMES:  # a custom policy's code is not in the key: not stored
+        stored = program_cache.program_key(
+            shape, policy, batch, truth_avals.key(), number_avals.key(), options
+        )
+        compiled = program_cache.load(stored)
+        if compiled is not None:
+            dt = time.perf_counter() - t0
+            _compiled_keys.add((shape, policy, batch, truth_avals, number_avals))
+            COMPILES.append((policy, batch, dt, True))
+            return compiled, dt, True
+    fn = trial_program(shape, policy)
     truth_aval, numbers_aval = truth_avals.tree(), number_avals.tree()
     _listen_for_cache_hits()
     hits = _CACHE_HITS[0]
-    t0 = time.perf_counter()
     if batch == 1:
         compiled = fn.lower(trial_key(0, 0), truth_aval, numbers_aval).compile()
     else:
@@ -326,6 +343,10 @@ def _compiled(shape: Scenario, policy: str, batch: int, truth_avals: _Avals, num
     dt = time.perf_counter() - t0
     _compiled_keys.add((shape, policy, batch, truth_avals, number_avals))
     loaded = _CACHE_HITS[0] > hits
+    if stored is not None and not loaded:
+        # only a fresh compile: an executable that JAX's cache deserialised does not serialise
+        # completely again on CPU (its kernels are missing when the copy is run)
+        program_cache.store(stored, compiled)
     COMPILES.append((policy, batch, dt, loaded))
     return compiled, dt, loaded
 
