@@ -362,11 +362,11 @@ def test_run_prints_its_size_and_estimates_and_stops_at_max_hours(template, tmp_
         "3 agents, 4 targets, 8 track slots; about" in err
     )
     assert "base: first trial" in err and "per file, 2 more of 3 in about" in err
-    # 200 trials of ~0.05 s against a limit of 2 s: the estimate after the first trial exceeds
-    # it, so the run stops at once (exit 3), its trials saved
+    # 5000 trials of ~5-10 ms (4 epochs) against a limit of 2 s: the estimate after the first
+    # trial exceeds it, so the run stops at once (exit 3), its trials saved
     out2 = tmp_path / "limited"
     limit = ["--max-hours", str(2 / 3600)]
-    assert main([*RUN, "--trials", "200", *limit, "--out", str(out2)]) == 3
+    assert main([*RUN, "--trials", "5000", *limit, "--out", str(out2)]) == 3
     err = capsys.readouterr().err
     assert "stopped: --max-hours 0.000555556: the run would take about" in err
     assert "Finished trials are saved" in err
