@@ -203,3 +203,20 @@ def test_small_runs_default_to_this_process():
     assert not small_run(["base"], 13)
     assert not small_run(["agent-by-agent"], 10)  # long trials: the worker processes pay
     assert not small_run(["base"], 2, sweep_axes=1)
+
+
+def test_cpu_emitters_choice_and_its_error(monkeypatch, capsys):
+    import jax
+
+    from jaxmtt.cli import main
+    from jaxmtt.sim.closed_loop import CPU_COMPILER_OPTIONS, trial_compiler_options
+
+    monkeypatch.setenv("JAXMTT_CPU_EMITTERS", "fusion")
+    assert trial_compiler_options("agent-by-agent") is None
+    monkeypatch.setenv("JAXMTT_CPU_EMITTERS", "elemental")
+    if jax.default_backend() == "cpu":
+        assert trial_compiler_options("agent-by-agent") == CPU_COMPILER_OPTIONS
+    monkeypatch.setenv("JAXMTT_CPU_EMITTERS", "llvm")
+    assert main(["run", "--scenario", "parking", "--trials", "1", "--out", "/nonexistent/x"]) == 2
+    err = capsys.readouterr().err
+    assert "JAXMTT_CPU_EMITTERS must be one of elemental, fusion, got 'llvm'" in err

@@ -517,6 +517,7 @@ def run_experiment(
     from jaxmtt.config import check_fidelity_usable
     from jaxmtt.experiments.executor import BACKENDS, Chunk, check_batch, execute
     from jaxmtt.experiments.results import read_timings
+    from jaxmtt.sim.closed_loop import cpu_emitters
 
     check_run_options(trials=trials, seed=seed, workers=workers, batch=batch, max_hours=max_hours)
     if any(p != "base" for p in policies):
@@ -524,6 +525,7 @@ def run_experiment(
     if backend not in BACKENDS:
         raise ValueError(f"--backend {backend!r}: choose one of {list(BACKENDS)}")
     check_batch(batch)
+    cpu_emitters()  # JAXMTT_CPU_EMITTERS, checked before anything is compiled
     ids = shard_trials(trials, shard)
     if not ids:
         raise ValueError(

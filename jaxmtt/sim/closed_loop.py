@@ -23,6 +23,8 @@ not the quality of a union of tracks).
 
 from __future__ import annotations
 
+import os
+
 from typing import TYPE_CHECKING, NamedTuple
 
 import jax
@@ -198,30 +200,48 @@ def trial_key(seed: int, trial: int | Int[Array, ""]) -> jax.Array:
     return jax.random.fold_in(jax.random.PRNGKey(seed), trial)
 
 
-#: XLA options of the trial program without planning (``base``) on a CPU: XLA CPU's elemental
-#: IR emitters instead of its newer MLIR fusion emitters. Measured on the 2-core machine
-#: (``benchmarks/README.md``, "Compile time"): the base trial compiles in ~40 % less CPU time at
-#: the same run time. The planners' programs keep the defaults: with these emitters their fused
-#: Q-value kernel runs ~20 % slower at the planner's population of 16.
-BASE_CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+#: XLA options of the trial programs on a CPU: XLA CPU's elemental IR emitters instead of its
+#: newer MLIR fusion emitters. Measured on the 2-core machine (``benchmarks/README.md``,
+#: "Compile time"): the whole-trial compile takes 30-45 % less time (agent-by-agent 10.2 ->
+#: 7.0 s, all-at-once 10.7 -> 6.3 s, greedy 8.7 -> 5.8 s), at a cost in the planners' trials
+#: (agent-by-agent 1.39 -> 1.55 s, all-at-once 1.22 -> 1.43 s; greedy 0.38 -> 0.35 s, base
+#: the same). ``JAXMTT_CPU_EMITTERS=fusion`` keeps XLA's defaults (for long batch runs).
+CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+#: Values of the ``JAXMTT_CPU_EMITTERS`` environment variable.
+CPU_EMITTERS = ("elemental", "fusion")
+
+
+def cpu_emitters() -> str:
+    """The ``JAXMTT_CPU_EMITTERS`` choice (default ``elemental``); a bad value is an error."""
+    value = os.environ.get("JAXMTT_CPU_EMITTERS", "elemental").strip().lower() or "elemental"
+    if value not in CPU_EMITTERS:
+        raise ValueError(
+            f"JAXMTT_CPU_EMITTERS must be one of {', '.join(CPU_EMITTERS)}, got {value!r}"
+        )
+    return value
 
 
 def trial_compiler_options(policy: str) -> dict | None:
     """XLA compiler options of the trial program of ``policy`` (None: XLA's defaults).
 
-    :data:`BASE_CPU_COMPILER_OPTIONS` for ``base`` on a CPU backend whose XLA accepts them
-    (checked once by compiling a trivial function), else None. Part of the persistent
-    compilation cache's key, like any compile option.
+    :data:`CPU_COMPILER_OPTIONS` on a CPU backend whose XLA accepts them (checked once by
+    compiling a trivial function), unless ``JAXMTT_CPU_EMITTERS=fusion``; else None. The same
+    for every policy (``policy`` is kept for callers that key by it). Part of the compilation
+    caches' keys, like any compile option.
     """
-    if policy != "base" or jax.default_backend() != "cpu" or not _base_options_supported():
+    del policy
+    if cpu_emitters() == "fusion" or jax.default_backend() != "cpu":
         return None
-    return dict(BASE_CPU_COMPILER_OPTIONS)
+    if not _base_options_supported():
+        return None
+    return dict(CPU_COMPILER_OPTIONS)
 
 
 def _base_options_supported() -> bool:
     if not hasattr(_base_options_supported, "ok"):
         try:
-            jax.jit(lambda x: x + 1).lower(jnp.zeros(())).compile(dict(BASE_CPU_COMPILER_OPTIONS))
+            jax.jit(lambda x: x + 1).lower(jnp.zeros(())).compile(dict(CPU_COMPILER_OPTIONS))
             ok = True
         except Exception:  # an XLA without the option: "No such compile option"
             ok = False
