@@ -24,7 +24,6 @@ not the quality of a union of tracks).
 from __future__ import annotations
 
 import os
-
 from typing import TYPE_CHECKING, NamedTuple
 
 import jax
