@@ -134,7 +134,7 @@ def trial_layout(scenario: Scenario, policy: str, seed: int) -> dict[str, tuple[
     from jaxmtt.sim.closed_loop import trial_key
 
     shape, numbers = scenario_numbers(scenario)
-    truth = jax.eval_shape(lambda: trial_truth(scenario, seed, 0))
+    truth = trial_truth(scenario, seed, 0)
     shapes = jax.eval_shape(trial_program(shape, policy), trial_key(seed, 0), truth, numbers)
     return {
         k: (tuple(int(d) for d in v.shape), np.dtype(v.dtype).str)
@@ -163,6 +163,7 @@ def layout_problem(
     return None
 
 
+@functools.lru_cache(maxsize=32)
 def scenario_numbers(scenario: Scenario) -> tuple[Scenario, tuple]:
     """The scenario's shape (static) and its numbers as float32 JAX arrays (data).
 
@@ -192,11 +193,27 @@ def trial_truth(scenario: Scenario, seed: int, trial: int):
     Computed by its own small compiled program (per truth configuration), outside the trial:
     the trial takes the truth as an argument, so the truth's settings never recompile a trial.
     """
+    tc, sim = scenario.truth, scenario.sim
+    if not tc.per_trial:  # the same targets in every trial: computed once per process
+        import jax
+
+        truth = _shared_truth(tc, scenario.map, sim.n_steps, sim.dt)
+        if any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(truth)):
+            _shared_truth.cache_clear()  # called inside a trace: keep no tracer
+        return truth
+    return _truth_of(tc, scenario.map, sim.n_steps, sim.dt, seed, trial)
+
+
+def _truth_of(tc, map_cfg, n_steps: int, dt: float, seed: int, trial: int):
     from jaxmtt.world.truth import trial_truth_key
 
-    tc, sim = scenario.truth, scenario.sim
     key = trial_truth_key(seed, trial, tc.truth_seed, tc.per_trial)
-    return _truth_program(tc, scenario.map, sim.n_steps, sim.dt)(key)
+    return _truth_program(tc, map_cfg, n_steps, dt)(key)
+
+
+@functools.lru_cache(maxsize=8)
+def _shared_truth(tc, map_cfg, n_steps: int, dt: float):
+    return _truth_of(tc, map_cfg, n_steps, dt, 0, 0)
 
 
 @functools.lru_cache(maxsize=32)
@@ -353,10 +370,8 @@ def _compiled(shape: Scenario, policy: str, batch: int, truth_avals: _Avals, num
 
 def compiled_in_process(scenario: Scenario, policy: str, seed: int, batch: int = 1) -> bool:
     """Whether this process holds the compiled trial program of ``policy`` for ``scenario``."""
-    import jax
-
     shape, numbers = scenario_numbers(scenario)
-    truth = jax.eval_shape(lambda: trial_truth(scenario, seed, 0))
+    truth = trial_truth(scenario, seed, 0)
     key = (shape, policy, batch, _aval(truth), _aval(numbers))
     return key in _compiled_keys
 

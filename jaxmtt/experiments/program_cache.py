@@ -146,13 +146,20 @@ def _prepare_custom_calls() -> None:
     """Make the LAPACK kernels that a stored program may call ready in this process.
 
     jaxlib sets LAPACK's function table up when it first *lowers* a linear-algebra operation; a
-    program loaded without lowering anything would call through an empty table. Lowering a
-    2 x 2 Cholesky (not compiling it) does the set-up through the public API.
+    program loaded without lowering anything would call through an empty table (and crash).
+    jaxlib's own initialiser does it at once; if it has moved, lowering a 2 x 2 Cholesky (not
+    compiling it) does the same through the public API, in about 0.5 s.
     """
     import jax
     import jax.numpy as jnp
 
-    if jax.default_backend() == "cpu":
+    if jax.default_backend() != "cpu":
+        return
+    try:
+        from jax._src.lax.linalg import initialize_lapack
+
+        initialize_lapack()
+    except Exception:  # a JAX without it: the public route
         jax.jit(jnp.linalg.cholesky).lower(jnp.eye(2, dtype=jnp.float32))
 
 
