@@ -449,8 +449,10 @@ _NO_TRACING_RUN = """
 import sys
 from jaxmtt.experiments import executor
 def refuse(*a, **k):
-    raise AssertionError("the trial program was traced")
+    raise AssertionError("a program was traced")
 executor.trial_program = refuse
+import jaxmtt.world.truth
+jaxmtt.world.truth.generate_truth = refuse
 from jaxmtt.cli import main
 sys.exit(main(sys.argv[1:]))
 """
@@ -463,10 +465,12 @@ def test_a_warm_run_loads_the_stored_program_without_tracing(tmp_path, monkeypat
     monkeypatch.setenv("JAXMTT_CACHE_DIR", str(cache))
     from jaxmtt.experiments import executor
 
-    executor._compiled.cache_clear()  # this process compiles (and stores) the program
+    executor._compiled.cache_clear()  # this process compiles (and stores) the programs
+    executor._truth_program.cache_clear()
+    executor._shared_truth.cache_clear()
     args = [*RUN[:-2], "3", "--quiet", "--trials", "2", "--seed", "5", "--workers", "1"]
     assert main([*args, "--out", str(tmp_path / "first")]) == 0
-    assert len(list((cache / "jaxmtt-programs").glob("*.program"))) == 1
+    assert len(list((cache / "jaxmtt-programs").glob("*.program"))) == 2  # trial and truth
     proc = subprocess.run(
         [sys.executable, "-c", _NO_TRACING_RUN, *args, "--out", str(tmp_path / "second")],
         env=_env(cache),
@@ -476,8 +480,9 @@ def test_a_warm_run_loads_the_stored_program_without_tracing(tmp_path, monkeypat
     assert proc.returncode == 0, proc.stderr
     assert _trial_bytes(tmp_path / "second") == _trial_bytes(tmp_path / "first")
     # a damaged file is deleted, and the program compiled (or loaded from JAX's cache) again
-    (program,) = (cache / "jaxmtt-programs").glob("*.program")
-    program.write_bytes(b"not a program")
+    programs = sorted((cache / "jaxmtt-programs").glob("*.program"))
+    for program in programs:
+        program.write_bytes(b"not a program")
     proc = subprocess.run(
         [sys.executable, "-m", "jaxmtt", *args, "--out", str(tmp_path / "third")],
         env=_env(cache),
@@ -486,4 +491,4 @@ def test_a_warm_run_loads_the_stored_program_without_tracing(tmp_path, monkeypat
     )
     assert proc.returncode == 0, proc.stderr
     assert _trial_bytes(tmp_path / "third") == _trial_bytes(tmp_path / "first")
-    assert not program.exists() or program.read_bytes() != b"not a program"
+    assert all(not p.exists() or p.read_bytes() != b"not a program" for p in programs)

@@ -180,11 +180,28 @@ def scenario_numbers(scenario: Scenario) -> tuple[Scenario, tuple]:
 
 @functools.lru_cache(maxsize=32)
 def _truth_program(truth_cfg: Any, map_cfg: Any, n_steps: int, dt: float) -> Callable:
+    """The compiled ``key -> Truth`` of a truth configuration (stored like a trial program).
+
+    A replayed truth reads its file while tracing, and the file's contents are not in a key:
+    it is only jitted (JAX's own cache still applies).
+    """
     import jax
 
+    from jaxmtt.experiments import program_cache
     from jaxmtt.world.truth import generate_truth
 
-    return jax.jit(lambda key: generate_truth(key, truth_cfg, map_cfg, n_steps, dt))
+    fn = jax.jit(lambda key: generate_truth(key, truth_cfg, map_cfg, n_steps, dt))
+    if truth_cfg.kind == "replay":
+        return fn
+    stored = program_cache.program_key("truth", truth_cfg, map_cfg, n_steps, dt)
+    compiled = program_cache.load(stored)
+    if compiled is None:
+        _listen_for_cache_hits()
+        hits = _CACHE_HITS[0]
+        compiled = fn.lower(jax.eval_shape(lambda: jax.random.PRNGKey(0))).compile()
+        if _CACHE_HITS[0] == hits:  # a fresh compile (see _compiled)
+            program_cache.store(stored, compiled)
+    return compiled
 
 
 def trial_truth(scenario: Scenario, seed: int, trial: int):

@@ -14,8 +14,10 @@ instead, so a rerun loads it in a fraction of a second without tracing:
   settings that change what a program computes (x64, PRNG implementation, matmul precision),
   and the compiler options.
 
-Only built-in policies are cached: a custom policy's code lives outside the package, so its
-edits could not invalidate an entry (custom policies still use JAX's persistent cache). The files
+The small program that computes a trial's ground truth is kept the same way (keyed by the truth
+and map settings), except a replayed truth, whose file is read while tracing. Only built-in
+policies are cached: a custom policy's code lives outside the package, so its edits could not
+invalidate an entry (custom policies still use JAX's persistent cache). The files
 live in ``jaxmtt-programs/`` inside the XLA cache directory (``JAXMTT_CACHE_DIR``; ``off``
 disables both caches); at most :data:`MAX_ENTRIES` are kept, the least recently used go first.
 A file that cannot be read back (damaged, or from an incompatible build) is deleted and the
