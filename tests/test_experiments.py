@@ -479,16 +479,15 @@ def test_a_warm_run_loads_the_stored_program_without_tracing(tmp_path, monkeypat
     )
     assert proc.returncode == 0, proc.stderr
     assert _trial_bytes(tmp_path / "second") == _trial_bytes(tmp_path / "first")
-    # a damaged file is deleted, and the program compiled (or loaded from JAX's cache) again
-    programs = sorted((cache / "jaxmtt-programs").glob("*.program"))
-    for program in programs:
-        program.write_bytes(b"not a program")
-    proc = subprocess.run(
-        [sys.executable, "-m", "jaxmtt", *args, "--out", str(tmp_path / "third")],
-        env=_env(cache),
-        capture_output=True,
-        text=True,
-    )
-    assert proc.returncode == 0, proc.stderr
-    assert _trial_bytes(tmp_path / "third") == _trial_bytes(tmp_path / "first")
-    assert all(not p.exists() or p.read_bytes() != b"not a program" for p in programs)
+
+
+def test_a_damaged_program_file_is_deleted_and_not_loaded(tmp_path, monkeypatch):
+    from jaxmtt.experiments import program_cache
+
+    monkeypatch.setattr(program_cache, "directory", lambda: tmp_path / "jaxmtt-programs")
+    path = tmp_path / "jaxmtt-programs" / "abc.program"
+    path.parent.mkdir()
+    path.write_bytes(b"not a program")
+    assert program_cache.load("abc") is None
+    assert not path.exists()
+    assert program_cache.load("absent") is None
