@@ -14,8 +14,6 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__version__ = "0.1.0"
-
 _EXPORTS = {
     # configuration and scenarios
     "Scenario": "jaxmtt.config",
@@ -57,7 +55,19 @@ _EXPORTS = {
 __all__ = [*_EXPORTS, "__version__"]
 
 
+def _package_version() -> str:
+    """The installed distribution's version (``pyproject.toml`` is its one source)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("jaxmtt")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown"
+
+
 def __getattr__(name: str) -> Any:
+    if name == "__version__":
+        return _package_version()
     if name in _EXPORTS:
         return getattr(importlib.import_module(_EXPORTS[name]), name)
     raise AttributeError(f"module 'jaxmtt' has no attribute {name!r}")

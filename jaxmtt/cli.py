@@ -22,6 +22,7 @@ import sys
 import warnings
 from collections.abc import Callable, Sequence
 
+import jaxmtt
 from jaxmtt.cli_help import HelpFormatter, examples
 from jaxmtt.config import ScenarioError, ScenarioWarning
 from jaxmtt.experiments.export import add_export_parser
@@ -34,15 +35,6 @@ from jaxmtt.plots.cli import add_plot_parser
 
 #: Exit status of a usage error or an invalid scenario.
 EXIT_INVALID = 2
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("jaxmtt")
-    except PackageNotFoundError:
-        return "unknown"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -218,7 +210,10 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     parser.add_argument(
-        "--version", action="version", version=f"jaxmtt {_version()}", help="print the version"
+        "--version",
+        action="version",
+        version=f"jaxmtt {jaxmtt.__version__}",
+        help="print the version",
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for register in COMMANDS:

@@ -80,26 +80,10 @@ class ChunkResult:
 
 
 def result_arrays(res: TrialResult) -> dict[str, np.ndarray]:
-    """Flatten a trial's arrays into named numpy arrays (the npz layout)."""
-    return {k: np.asarray(v) for k, v in _named_arrays(res).items()}
+    """A trial's arrays by their file names (:func:`jaxmtt.sim.closed_loop.result_arrays`)."""
+    from jaxmtt.sim.closed_loop import result_arrays as arrays
 
-
-def _named_arrays(res: Any) -> dict[str, Any]:
-    """The npz names of a trial's leaves (arrays, or shapes under ``jax.eval_shape``)."""
-    out = {
-        "truth_pos": res.truth.pos,
-        "truth_vel": res.truth.vel,
-        "truth_exists": res.truth.exists,
-        "agent_pos": res.agent_pos,
-        "agent_theta": res.agent_theta,
-        "control": res.control,
-        "ospa": res.ospa,
-        "ospa_fleet": res.ospa_fleet,
-        "n_confirmed": res.n_confirmed,
-    }
-    for name, arr in res.tables._asdict().items():
-        out[f"tracks_{name}"] = arr
-    return out
+    return arrays(res)
 
 
 def estimate_trial_bytes(scenario: Scenario) -> int:
@@ -131,6 +115,7 @@ def trial_layout(scenario: Scenario, policy: str, seed: int) -> dict[str, tuple[
     """
     import jax
 
+    from jaxmtt.sim import closed_loop
     from jaxmtt.sim.closed_loop import trial_key
 
     shape, numbers = scenario_numbers(scenario)
@@ -138,7 +123,7 @@ def trial_layout(scenario: Scenario, policy: str, seed: int) -> dict[str, tuple[
     shapes = jax.eval_shape(trial_program(shape, policy), trial_key(seed, 0), truth, numbers)
     return {
         k: (tuple(int(d) for d in v.shape), np.dtype(v.dtype).str)
-        for k, v in _named_arrays(shapes).items()
+        for k, v in closed_loop.named_arrays(shapes).items()
     }
 
 

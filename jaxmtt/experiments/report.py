@@ -333,7 +333,7 @@ def _execution(ex: dict[str, Any]) -> str:
 
 def report_command(args: argparse.Namespace) -> int:
     """Handler of ``jaxmtt report``."""
-    from jaxmtt.experiments.sweep import read_sweep, sweep_markdown
+    from jaxmtt.experiments.sweep import read_sweep
 
     window = "default" if args.window is None else parse_window(args.window)
     doc = read_sweep(args.dir)
@@ -387,3 +387,65 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> None:
         "On a sweep's directory (jaxmtt run --sweep) the report is one row per point and policy",
     )
     p.set_defaults(handler=report_command)
+
+
+def sweep_rows(
+    root: str | Path, doc: dict[str, Any], window: tuple[float, float] | None
+) -> list[dict[str, Any]]:
+    """Per point and policy, the report's figures (:func:`policy_rows`).
+
+    ``doc`` is the sweep's document (:func:`jaxmtt.experiments.sweep.read_sweep`). Points
+    without finished trials are skipped. Each row adds the point's ``values`` and ``dir``.
+    """
+    from jaxmtt.experiments.results import load_results
+
+    root = Path(root)
+    rows = []
+    for pt in doc["points"]:
+        d = root / pt["dir"]
+        if not (d / "config.json").is_file():
+            continue
+        results = load_results(d)
+        if not results.policies:
+            continue
+        for r in policy_rows(results, window):
+            rows.append({"dir": pt["dir"], "values": pt["values"], **r})
+    return rows
+
+
+def sweep_markdown(
+    root: str | Path, doc: dict[str, Any], window: tuple[float, float] | None
+) -> str:
+    """The report of a sweep: one table row per point and policy.
+
+    ``doc`` is the sweep's document (:func:`jaxmtt.experiments.sweep.read_sweep`).
+    """
+    keys = [a["key"] for a in doc["axes"]]
+    rows = sweep_rows(root, doc, window)
+    if not rows:
+        raise ValueError(f"{root}: no sweep point has finished trials yet")
+    win = "" if window is None else f"mean OSPA, t = {window[0]:g}–{window[1]:g} s | "
+    lines = [
+        f"# Sweep report: {Path(root).name}",
+        "",
+        f"{len(doc['points'])} points of {', '.join(f'`{k}`' for k in keys)}; fleet OSPA (m), "
+        "± the 95% confidence half-width over trials; per point the full report is "
+        "`jaxmtt report OUT/<point>`.",
+        "",
+        "| "
+        + " | ".join(keys)
+        + " | policy | trials | mean OSPA, all epochs | "
+        + win
+        + "all held | time per trial |",
+        "|" + "---:|" * len(keys) + "---|---:|---:|" + ("---:|" if window else "") + "---:|---:|",
+    ]
+    for r in rows:
+        vals = " | ".join(f"{r['values'][k]:g}" for k in keys)
+        w = f"{_fmt_ci(r['ospa_window'], r['ospa_window_ci95'])} | " if window else ""
+        trial = "n/a" if math.isnan(r["trial_s"]) else f"{r['trial_s']:.2f} s"
+        lines.append(
+            f"| {vals} | {r['policy']} | {r['trials']} | "
+            f"{_fmt_ci(r['ospa_all'], r['ospa_all_ci95'])} | {w}"
+            f"{_fmt_pct(r['all_held'], r['all_held_ci95'])} | {trial} |"
+        )
+    return "\n".join(lines) + "\n"

@@ -416,7 +416,7 @@ def summarize(
     """The ``summary.json`` document of an experiment (also written by ``jaxmtt merge``)."""
     import jax
 
-    from jaxmtt.cli import _version
+    import jaxmtt
 
     period = scenario.sim.dt * scenario.sim.steps_per_epoch
     policies = {}
@@ -437,7 +437,7 @@ def summarize(
             "resumed_trials": r.resumed,
         }
     return {
-        "jaxmtt_version": _version(),
+        "jaxmtt_version": jaxmtt.__version__,
         "jax_version": jax.__version__,
         "device": str(jax.devices()[0]),
         "machine": machine or machine_info(),

@@ -16,6 +16,7 @@ if TYPE_CHECKING:
     from jaxtyping import Array, Bool, Float
 
     from jaxmtt.config import Scenario
+    from jaxmtt.fleet import FleetParams
 
 
 class Belief(NamedTuple):
@@ -30,6 +31,20 @@ class Belief(NamedTuple):
     mean: Float[Array, "T 4"]
     cov: Float[Array, "T 4 4"]
     valid: Bool[Array, " T"]
+
+
+class PlanInputs(NamedTuple):
+    """What a Q-value needs besides the candidates: the belief, the fleet and the world.
+
+    Attributes:
+        belief: The planning belief (Gaussian tracks).
+        agent_pos: Current agent positions ``[n, 2]``.
+        params: Fleet and world parameters.
+    """
+
+    belief: Belief
+    agent_pos: Float[Array, "n 2"]
+    params: FleetParams
 
 
 def belief_from_table(table: TrackTable) -> Belief:

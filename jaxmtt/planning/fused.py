@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from jaxtyping import Array, Float
 
     from jaxmtt.config import Scenario
-    from jaxmtt.planning.qvalue import PlanInputs
+    from jaxmtt.planning.belief import PlanInputs
 
 
 class Sym2(NamedTuple):

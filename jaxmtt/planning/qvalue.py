@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import partial
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -29,8 +29,9 @@ from jaxmtt.filters.kalman import predict
 from jaxmtt.fleet import FleetParams, observe_track_fuse
 from jaxmtt.models.motion import H_POS, clip_speed
 from jaxmtt.planning.base_policy import base_policy, base_velocity
-from jaxmtt.planning.belief import (
+from jaxmtt.planning.belief import (  # PlanInputs: re-exported, it lived here before
     Belief,
+    PlanInputs,
     rollout_steps,
     sample_trajectories,
     step_model,
@@ -45,20 +46,6 @@ if TYPE_CHECKING:
     from jaxtyping import Array, Bool, Float
 
     from jaxmtt.config import Scenario
-
-
-class PlanInputs(NamedTuple):
-    """What a Q-value needs besides the candidates: the belief, the fleet and the world.
-
-    Attributes:
-        belief: The planning belief (Gaussian tracks).
-        agent_pos: Current agent positions ``[n, 2]``.
-        params: Fleet and world parameters.
-    """
-
-    belief: Belief
-    agent_pos: Float[Array, "n 2"]
-    params: FleetParams
 
 
 def consensus_matrix(

@@ -181,7 +181,7 @@ def plot_command(args: argparse.Namespace) -> int:
 
 def _plot_sweep(root: Path, doc: dict, args: argparse.Namespace, formats: list[str]) -> int:
     """``jaxmtt plot`` on a sweep's directory: ``sweep.<fmt>``, OSPA against the swept values."""
-    from jaxmtt.experiments.sweep import sweep_rows
+    from jaxmtt.experiments.report import sweep_rows
     from jaxmtt.plots import figures
     from jaxmtt.plots.sweep import sweep_figure
 

@@ -18,7 +18,7 @@ from jaxmtt.plots.figures import policy_style
 
 
 def sweep_figure(rows: Sequence[dict[str, Any]], keys: Sequence[str]) -> Figure:
-    """Mean fleet OSPA against each swept key (rows of :func:`jaxmtt.experiments.sweep.sweep_rows`).
+    """Mean fleet OSPA against each swept key (:func:`jaxmtt.experiments.report.sweep_rows`).
 
     Args:
         rows: One row per point and policy (``values``, ``policy``, ``ospa_all``,

@@ -24,10 +24,11 @@ not the quality of a union of tracks).
 from __future__ import annotations
 
 import os
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxmtt.fleet import (
     FleetParams,
@@ -246,3 +247,26 @@ def _base_options_supported() -> bool:
             ok = False
         _base_options_supported.ok = ok  # type: ignore[attr-defined]
     return _base_options_supported.ok  # type: ignore[attr-defined]
+
+
+def result_arrays(res: TrialResult) -> dict[str, np.ndarray]:
+    """Flatten a trial's arrays into named numpy arrays (the layout of a trial file)."""
+    return {k: np.asarray(v) for k, v in named_arrays(res).items()}
+
+
+def named_arrays(res: Any) -> dict[str, Any]:
+    """The npz names of a trial's leaves (arrays, or shapes under ``jax.eval_shape``)."""
+    out = {
+        "truth_pos": res.truth.pos,
+        "truth_vel": res.truth.vel,
+        "truth_exists": res.truth.exists,
+        "agent_pos": res.agent_pos,
+        "agent_theta": res.agent_theta,
+        "control": res.control,
+        "ospa": res.ospa,
+        "ospa_fleet": res.ospa_fleet,
+        "n_confirmed": res.n_confirmed,
+    }
+    for name, arr in res.tables._asdict().items():
+        out[f"tracks_{name}"] = arr
+    return out

@@ -36,7 +36,7 @@ _TABLE_FIELDS = TrackTable._fields
 def _arrays(result: Any) -> dict[str, Any]:
     if isinstance(result, Mapping):
         return dict(result)
-    from jaxmtt.experiments.executor import result_arrays
+    from jaxmtt.sim.closed_loop import result_arrays
 
     return result_arrays(result)
 
