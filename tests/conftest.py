@@ -41,9 +41,10 @@ _ONE_WORKER = ("test_plots.py", "test_closed_loop.py", "test_policies.py", "test
 
 
 def pytest_collection_modifyitems(config, items):
-    """Order the collected tests: long modules first, otherwise unchanged (a stable sort); keep
-    the tests of the :data:`_ONE_WORKER` modules together."""
-    rank = {name: i for i, name in enumerate(_LONG_FIRST)}
+    """Order the collected tests: long modules first, then the :data:`_ONE_WORKER` modules
+    (each one unit of work: scheduled late, one of them kept the other worker idle), otherwise
+    unchanged (a stable sort); keep the tests of the :data:`_ONE_WORKER` modules together."""
+    rank = {name: i for i, name in enumerate(_LONG_FIRST + _ONE_WORKER)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
     for item in items:
         if item.path.name in _ONE_WORKER:
