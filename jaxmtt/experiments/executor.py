@@ -179,14 +179,8 @@ def _truth_program(truth_cfg: Any, map_cfg: Any, n_steps: int, dt: float) -> Cal
     if truth_cfg.kind == "replay":
         return fn
     stored = program_cache.program_key("truth", truth_cfg, map_cfg, n_steps, dt)
-    compiled = program_cache.load(stored)
-    if compiled is None:
-        _listen_for_cache_hits()
-        hits = _CACHE_HITS[0]
-        compiled = fn.lower(jax.eval_shape(lambda: jax.random.PRNGKey(0))).compile()
-        if _CACHE_HITS[0] == hits:  # a fresh compile (see _compiled)
-            program_cache.store(stored, compiled)
-    return compiled
+    key_aval = jax.eval_shape(lambda: jax.random.PRNGKey(0))
+    return _load_or_compile(stored, lambda: fn.lower(key_aval).compile())[0]
 
 
 def trial_truth(scenario: Scenario, seed: int, trial: int):
@@ -313,6 +307,29 @@ def _listen_for_cache_hits() -> None:
         _listen_for_cache_hits.done = True  # type: ignore[attr-defined]
 
 
+def _load_or_compile(stored: str | None, compile_program: Callable[[], Any]) -> tuple[Any, bool]:
+    """The program stored under ``stored`` (:mod:`program_cache`), else ``compile_program()``.
+
+    Returns the compiled program and whether it came from a cache (this one or JAX's). Only a
+    program that XLA compiled here is stored: an executable that JAX's cache deserialised does
+    not serialise completely again on CPU (its kernels are missing when the copy is run).
+    ``stored=None``: neither loaded nor stored.
+    """
+    from jaxmtt.experiments import program_cache
+
+    if stored is not None:
+        compiled = program_cache.load(stored)
+        if compiled is not None:
+            return compiled, True
+    _listen_for_cache_hits()
+    hits = _CACHE_HITS[0]
+    compiled = compile_program()
+    loaded = _CACHE_HITS[0] > hits
+    if stored is not None and not loaded:
+        program_cache.store(stored, compiled)
+    return compiled, loaded
+
+
 @functools.lru_cache(maxsize=32)
 def _compiled(shape: Scenario, policy: str, batch: int, truth_avals: _Avals, number_avals: _Avals):
     """The compiled trial (``batch == 1``) or batch-of-trials program and its compile time."""
@@ -323,25 +340,17 @@ def _compiled(shape: Scenario, policy: str, batch: int, truth_avals: _Avals, num
     from jaxmtt.sim.closed_loop import trial_compiler_options, trial_key
 
     options = trial_compiler_options(policy)
-    t0 = time.perf_counter()
     stored = None
     if policy in POLICY_NAMES:  # a custom policy's code is not in the key: not stored
         stored = program_cache.program_key(
             shape, policy, batch, truth_avals.key(), number_avals.key(), options
         )
-        compiled = program_cache.load(stored)
-        if compiled is not None:
-            dt = time.perf_counter() - t0
-            _compiled_keys.add((shape, policy, batch, truth_avals, number_avals))
-            COMPILES.append((policy, batch, dt, True))
-            return compiled, dt, True
-    fn = trial_program(shape, policy)
-    truth_aval, numbers_aval = truth_avals.tree(), number_avals.tree()
-    _listen_for_cache_hits()
-    hits = _CACHE_HITS[0]
-    if batch == 1:
-        compiled = fn.lower(trial_key(0, 0), truth_aval, numbers_aval).compile()
-    else:
+
+    def compile_program():
+        fn = trial_program(shape, policy)
+        truth_aval, numbers_aval = truth_avals.tree(), number_avals.tree()
+        if batch == 1:
+            return fn.lower(trial_key(0, 0), truth_aval, numbers_aval).compile()
         keys = jax.ShapeDtypeStruct((batch, *trial_key(0, 0).shape), trial_key(0, 0).dtype)
         truths = jax.tree.map(
             lambda a: jax.ShapeDtypeStruct((batch, *a.shape), a.dtype), truth_aval
@@ -358,14 +367,12 @@ def _compiled(shape: Scenario, policy: str, batch: int, truth_avals: _Avals, num
             vfn = jax.jit(vmapped, in_shardings=(shard, shard, rep), out_shardings=shard)
         else:
             vfn = jax.jit(vmapped)
-        compiled = vfn.lower(keys, truths, numbers_aval).compile(options)
+        return vfn.lower(keys, truths, numbers_aval).compile(options)
+
+    t0 = time.perf_counter()
+    compiled, loaded = _load_or_compile(stored, compile_program)
     dt = time.perf_counter() - t0
     _compiled_keys.add((shape, policy, batch, truth_avals, number_avals))
-    loaded = _CACHE_HITS[0] > hits
-    if stored is not None and not loaded:
-        # only a fresh compile: an executable that JAX's cache deserialised does not serialise
-        # completely again on CPU (its kernels are missing when the copy is run)
-        program_cache.store(stored, compiled)
     COMPILES.append((policy, batch, dt, loaded))
     return compiled, dt, loaded
 

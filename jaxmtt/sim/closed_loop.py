@@ -233,20 +233,18 @@ def trial_compiler_options(policy: str) -> dict | None:
     del policy
     if cpu_emitters() == "fusion" or jax.default_backend() != "cpu":
         return None
-    if not _base_options_supported():
-        return None
-    return dict(CPU_COMPILER_OPTIONS)
+    return dict(CPU_COMPILER_OPTIONS) if _cpu_options_supported() else None
 
 
-def _base_options_supported() -> bool:
-    if not hasattr(_base_options_supported, "ok"):
+def _cpu_options_supported() -> bool:
+    if not hasattr(_cpu_options_supported, "ok"):
         try:
             jax.jit(lambda x: x + 1).lower(jnp.zeros(())).compile(dict(CPU_COMPILER_OPTIONS))
             ok = True
         except Exception:  # an XLA without the option: "No such compile option"
             ok = False
-        _base_options_supported.ok = ok  # type: ignore[attr-defined]
-    return _base_options_supported.ok  # type: ignore[attr-defined]
+        _cpu_options_supported.ok = ok  # type: ignore[attr-defined]
+    return _cpu_options_supported.ok  # type: ignore[attr-defined]
 
 
 def result_arrays(res: TrialResult) -> dict[str, np.ndarray]:
