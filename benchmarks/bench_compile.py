@@ -79,9 +79,9 @@ def child_trial(policy: str) -> None:
     import jax
 
     jax.config.update("jax_enable_compilation_cache", False)
+    from jaxmtt.config.builtin_scenarios import builtin
     from jaxmtt.experiments.executor import scenario_numbers, trial_program, trial_truth
     from jaxmtt.sim.closed_loop import trial_key
-    from jaxmtt.world.scenarios import builtin
 
     try:
         from jaxmtt.sim.closed_loop import trial_compiler_options
@@ -127,8 +127,8 @@ def run_trial_compile(policy: str) -> dict:
 
 def edited_scenario(path: Path) -> str:
     """Write ``parking`` with agent 0's sensor alpha changed (0.1 -> 0.11) to ``path``."""
-    from jaxmtt.world.scenario_io import scenario_to_toml
-    from jaxmtt.world.scenarios import builtin
+    from jaxmtt.config.builtin_scenarios import builtin
+    from jaxmtt.config.toml_io import scenario_to_toml
 
     text = scenario_to_toml(builtin("parking"))
     edited, n = re.subn(r"(?m)^alpha = 0\.1$", "alpha = 0.11", text, count=1)

@@ -40,11 +40,11 @@ from _common import (
     write_json,
 )
 
+from jaxmtt.config.toml_io import load_scenario
 from jaxmtt.experiments.executor import scenario_numbers, trial_program, trial_truth
 from jaxmtt.fleet import fleet_params
 from jaxmtt.planning.policies import POLICY_NAMES, make_policy
 from jaxmtt.sim.closed_loop import trial_key
-from jaxmtt.world.scenario_io import load_scenario
 
 
 def time_policies(scenario, state, params, repeats, options=None):

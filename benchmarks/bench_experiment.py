@@ -28,11 +28,11 @@ from pathlib import Path
 
 from _common import metadata, parser, print_table, stats, with_epochs, write_json
 
+from jaxmtt.config.toml_io import load_scenario
 from jaxmtt.experiments.executor import default_workers, enable_compilation_cache
 from jaxmtt.experiments.results import read_timings
 from jaxmtt.experiments.run import run_experiment
 from jaxmtt.planning.policies import POLICY_NAMES
-from jaxmtt.world.scenario_io import load_scenario
 
 #: The paper's experiment (its fig. 3): the base policy, greedy and the two rollouts.
 PAPER_POLICIES = ("base", "greedy", "agent-by-agent", "all-at-once")

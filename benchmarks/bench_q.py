@@ -27,10 +27,10 @@ import numpy as np
 from _common import metadata, parser, stats, time_calls, write_json
 from references import numpy_qvalue
 
+from jaxmtt.config.toml_io import load_scenario
 from jaxmtt.fleet import fleet_params
 from jaxmtt.planning.belief import Belief
 from jaxmtt.planning.qvalue import PlanInputs, draw_samples, q_values_from_samples
-from jaxmtt.world.scenario_io import load_scenario
 
 
 def _median_time(fn, repeats):

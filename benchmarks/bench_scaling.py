@@ -61,13 +61,13 @@ from _common import (
 )
 
 from jaxmtt.config import RouteConfig
+from jaxmtt.config.toml_io import load_scenario
 from jaxmtt.filters.jpda import MAX_EXACT_MEASUREMENTS
 from jaxmtt.fleet import FleetState, fleet_params
 from jaxmtt.planning.policies import make_policy
 from jaxmtt.tracks.management import empty_table
 from jaxmtt.types import CONFIRMED, AgentState
 from jaxmtt.world.forest import forest_circles, trial_forest_key
-from jaxmtt.world.scenario_io import load_scenario
 from jaxmtt.world.truth import generate_truth, trial_truth_key
 
 AXES = ("agents", "targets", "samples", "population", "horizon")

@@ -60,6 +60,7 @@ from _common import (
 from references.stonesoup_jpda import StoneSoupScan
 
 from jaxmtt.config import TrackerConfig
+from jaxmtt.config.toml_io import load_scenario
 from jaxmtt.filters import jpda
 from jaxmtt.filters.kalman import innovation, predict
 from jaxmtt.fleet import fleet_params, initial_state
@@ -67,7 +68,6 @@ from jaxmtt.models.motion import H_POS, ncv_matrices
 from jaxmtt.sensors.camera import noise_cov
 from jaxmtt.sim.closed_loop import sensing_step
 from jaxmtt.types import CONFIRMED
-from jaxmtt.world.scenario_io import load_scenario
 from jaxmtt.world.truth import generate_truth, trial_truth_key
 
 DT = 0.2  #: sensing step (s), the paper's 5 Hz

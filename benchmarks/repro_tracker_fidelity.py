@@ -34,10 +34,10 @@ def child(population: int, samples: int, horizon: int, calls: int) -> None:
     import jax
     import jax.numpy as jnp
 
+    from jaxmtt.config.builtin_scenarios import builtin
     from jaxmtt.fleet import fleet_params
     from jaxmtt.planning.belief import Belief
     from jaxmtt.planning.qvalue import PlanInputs, draw_samples, q_values_from_samples
-    from jaxmtt.world.scenarios import builtin
 
     sc = builtin("parking")
     pl = dataclasses.replace(sc.planner, fidelity="tracker", samples=samples, horizon=horizon)

@@ -21,8 +21,8 @@ _EXPORTS = {
     "SensorConfig": "jaxmtt.config",
     "PlannerConfig": "jaxmtt.config",
     "ScenarioError": "jaxmtt.config",
-    "load_scenario": "jaxmtt.world.scenario_io",
-    "builtin": "jaxmtt.world.scenarios",
+    "load_scenario": "jaxmtt.config.toml_io",
+    "builtin": "jaxmtt.config.builtin_scenarios",
     # experiments
     "run_experiment": "jaxmtt.experiments.run",
     "load_results": "jaxmtt.experiments.results",

@@ -43,7 +43,7 @@ EXIT_INVALID = 2
 
 
 def _scenario_check(args: argparse.Namespace) -> int:
-    from jaxmtt.world.scenario_io import load_scenario, scenario_to_toml
+    from jaxmtt.config.toml_io import load_scenario, scenario_to_toml
 
     status = 0
     for i, src in enumerate(args.sources):
@@ -83,7 +83,7 @@ def _scenario_check(args: argparse.Namespace) -> int:
 
 
 def _scenario_list(args: argparse.Namespace) -> int:
-    from jaxmtt.world.scenarios import builtin_description, list_builtins
+    from jaxmtt.config.builtin_scenarios import builtin_description, list_builtins
 
     names = list_builtins()
     width = max(len(n) for n in names)
@@ -93,8 +93,8 @@ def _scenario_list(args: argparse.Namespace) -> int:
 
 
 def _scenario_show(args: argparse.Namespace) -> int:
-    from jaxmtt.world.scenario_io import load_scenario, scenario_to_toml
-    from jaxmtt.world.scenarios import list_builtins
+    from jaxmtt.config.builtin_scenarios import list_builtins
+    from jaxmtt.config.toml_io import load_scenario, scenario_to_toml
 
     sc = load_scenario(args.name)
     is_file = os.path.isfile(args.name) or args.name not in list_builtins()

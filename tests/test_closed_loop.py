@@ -7,13 +7,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxmtt.config.toml_io import load_scenario
 from jaxmtt.consensus import consensus, proximity_graph
 from jaxmtt.planning.policies import make_policy
 from jaxmtt.sim.closed_loop import simulate, trial_key
 from jaxmtt.tracks.management import empty_table
 from jaxmtt.types import CONFIRMED, TrackTable
 from jaxmtt.world.occlusion import make_occlusion, occluded_batch
-from jaxmtt.world.scenario_io import load_scenario
 
 EPOCHS = 12
 

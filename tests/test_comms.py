@@ -20,6 +20,8 @@ import pytest
 from test_consensus import make_fleet, random_spd  # the same fleet builders, T = 4, W = 5
 
 from jaxmtt.config import ConfigError, ConsensusConfig, ScenarioError, ScenarioWarning
+from jaxmtt.config.builtin_scenarios import builtin
+from jaxmtt.config.toml_io import scenario_from_dict
 from jaxmtt.consensus import (
     consensus,
     consensus_weights,
@@ -30,8 +32,6 @@ from jaxmtt.consensus import (
 )
 from jaxmtt.numbers import number_paths, split
 from jaxmtt.types import CONFIRMED, EMPTY, TrackTable
-from jaxmtt.world.scenario_io import scenario_from_dict
-from jaxmtt.world.scenarios import builtin
 
 GATE = 9.21
 L = 2

@@ -384,8 +384,8 @@ def test_sweep_points_run_one_program_and_equal_single_runs(
     writes per point the trial files of a plain run of that point, byte for byte; a plain run
     of a point, and of any other numbers-only edit, does not compile again; the report of the
     sweep has one row per point."""
+    from jaxmtt.config.toml_io import load_scenario, scenario_to_toml
     from jaxmtt.experiments import executor
-    from jaxmtt.world.scenario_io import load_scenario, scenario_to_toml
 
     monkeypatch.setenv("JAXMTT_CACHE_DIR", str(cache_dir))
     args = [*RUN, "--trials", "2", "--seed", "5", "--workers", "1"]
@@ -423,9 +423,9 @@ def test_sweep_points_run_one_program_and_equal_single_runs(
 
 
 def test_program_key_follows_the_shape_not_the_numbers():
+    from jaxmtt.config.builtin_scenarios import builtin
     from jaxmtt.experiments import program_cache
     from jaxmtt.numbers import split
-    from jaxmtt.world.scenarios import builtin
 
     sc = builtin("parking")
     alpha = dataclasses.replace(sc.agents[0].sensor, alpha=0.2)
@@ -499,8 +499,8 @@ def test_a_damaged_program_file_is_deleted_and_not_loaded(tmp_path, monkeypatch)
 
 @pytest.mark.jitted
 def test_a_worker_error_reaches_the_parent_with_the_workers_traceback():
+    from jaxmtt.config.toml_io import load_scenario
     from jaxmtt.experiments.executor import Chunk, execute
-    from jaxmtt.world.scenario_io import load_scenario
 
     chunks = [Chunk("no-such-policy", (0,)), Chunk("no-such-policy", (1,))]
     with pytest.raises(ValueError, match="no-such-policy") as info:

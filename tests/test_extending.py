@@ -13,10 +13,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxmtt.config.builtin_scenarios import builtin
 from jaxmtt.planning import policies
 from jaxmtt.planning.policies import make_policy, register_policy, resolve_policy
 from jaxmtt.sim.replay import pad_scans, state_at
-from jaxmtt.world.scenarios import builtin
 
 ROOT = Path(__file__).resolve().parents[1]
 

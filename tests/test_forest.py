@@ -15,17 +15,17 @@ import numpy as np
 import pytest
 
 from jaxmtt.config import ConfigError, ForestConfig, MapConfig, forest_capacity, poisson_tail
-from jaxmtt.fleet import fleet_params
-from jaxmtt.numbers import number_paths, split
-from jaxmtt.world.forest import FOREST_TAG, forest_circles, forest_key, trial_forest_key
-from jaxmtt.world.occlusion import in_circles, make_occlusion, occluded, occluded_batch
-from jaxmtt.world.scenario_io import (
+from jaxmtt.config.builtin_scenarios import FOREST_DENSITIES, FOREST_RADII, builtin
+from jaxmtt.config.toml_io import (
     ScenarioError,
     load_scenario,
     scenario_from_dict,
     scenario_to_toml,
 )
-from jaxmtt.world.scenarios import FOREST_DENSITIES, FOREST_RADII, builtin
+from jaxmtt.fleet import fleet_params
+from jaxmtt.numbers import number_paths, split
+from jaxmtt.world.forest import FOREST_TAG, forest_circles, forest_key, trial_forest_key
+from jaxmtt.world.occlusion import in_circles, make_occlusion, occluded, occluded_batch
 
 #: Circles with a padded row (r = 0 at (0, 0)) and one touching the origin-centred circle.
 CIRCLES = np.array(

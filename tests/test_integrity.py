@@ -383,8 +383,8 @@ def test_run_prints_its_size_and_estimates_and_stops_at_max_hours(template, tmp_
 def test_trial_size_estimate_matches_the_layout():
     import dataclasses
 
+    from jaxmtt.config.builtin_scenarios import builtin
     from jaxmtt.experiments.executor import estimate_trial_bytes, trial_layout
-    from jaxmtt.world.scenarios import builtin
 
     sc = builtin("parking")
     sc = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, epochs=4))
@@ -402,9 +402,9 @@ def test_tracker_fidelity_is_refused_before_anything_compiles(tmp_path, capsys):
     import dataclasses
 
     from jaxmtt.config import ConfigError
+    from jaxmtt.config.builtin_scenarios import builtin
     from jaxmtt.experiments.run import run_experiment
     from jaxmtt.planning.policies import make_policy
-    from jaxmtt.world.scenarios import builtin
 
     f = tmp_path / "tr.toml"
     f.write_text('name = "tr"\nbase = "parking"\n[planner]\nfidelity = "tracker"\n')
@@ -424,8 +424,8 @@ def test_tracker_fidelity_is_refused_before_anything_compiles(tmp_path, capsys):
 
 
 def test_enormous_trials_are_warned_about(monkeypatch):
+    from jaxmtt.config.builtin_scenarios import builtin
     from jaxmtt.experiments import run
-    from jaxmtt.world.scenarios import builtin
 
     assert run._memory_warning(builtin("parking"), 2) is None
     monkeypatch.setattr(run, "estimate_trial_bytes", lambda sc: 10**15)

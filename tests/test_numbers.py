@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from jaxmtt.config import ConfigError
+from jaxmtt.config.toml_io import load_scenario
 from jaxmtt.experiments.report import default_window, parse_window
 from jaxmtt.experiments.sweep import parse_sweep, point_name, shape_groups, sweep_points
 from jaxmtt.numbers import Number, TruthShape, fill, number_paths, replace, split
 from jaxmtt.utils.stderr_filter import NOTE, filtered
-from jaxmtt.world.scenario_io import load_scenario
 
 
 @pytest.fixture(scope="module")

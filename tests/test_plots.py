@@ -19,6 +19,7 @@ from matplotlib.patches import Ellipse, Rectangle
 from PIL import Image
 
 from jaxmtt.cli import main
+from jaxmtt.config.builtin_scenarios import builtin
 from jaxmtt.experiments.results import load_results
 from jaxmtt.plots import (
     animate_trial,
@@ -29,7 +30,6 @@ from jaxmtt.plots import (
     trial_figure,
 )
 from jaxmtt.types import CONFIRMED
-from jaxmtt.world.scenarios import builtin
 
 EPOCHS = 6
 

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxmtt.config.toml_io import load_scenario
 from jaxmtt.fleet import FleetState, fleet_params
 from jaxmtt.planning.policies import (
     POLICY_NAMES,
@@ -17,7 +18,6 @@ from jaxmtt.planning.policies import (
 )
 from jaxmtt.sim.closed_loop import simulate, trial_key
 from jaxmtt.types import CONFIRMED, AgentState
-from jaxmtt.world.scenario_io import load_scenario
 
 
 def _small(sc, **planner):

@@ -38,6 +38,7 @@ import numpy as np
 import pytest
 from references import numpy_qvalue as ref
 
+from jaxmtt.config.toml_io import load_scenario
 from jaxmtt.fleet import fleet_params
 from jaxmtt.planning.base_policy import base_velocity
 from jaxmtt.planning.belief import Belief, period_model, sample_trajectories
@@ -48,7 +49,6 @@ from jaxmtt.planning.qvalue import (
     q_values_from_samples,
     rollout_tracker,
 )
-from jaxmtt.world.scenario_io import load_scenario
 
 BASE = load_scenario("parking")
 S, N = 4, 3  # samples, horizon

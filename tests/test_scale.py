@@ -16,11 +16,11 @@ from test_comms import assert_tables_equal
 from test_consensus import make_fleet, random_spd  # the same fleet builders, T = 4, W = 5
 
 from jaxmtt.config import ConfigError, ScenarioError
+from jaxmtt.config.builtin_scenarios import builtin
+from jaxmtt.config.toml_io import scenario_from_dict
 from jaxmtt.consensus import cap_degree, consensus
 from jaxmtt.sensors.camera import CameraParams, measure
 from jaxmtt.types import CONFIRMED
-from jaxmtt.world.scenario_io import scenario_from_dict
-from jaxmtt.world.scenarios import builtin
 
 GATE = 9.21
 

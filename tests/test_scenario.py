@@ -33,13 +33,13 @@ from jaxmtt.config import (
     TruthConfig,
     read_replay_data,
 )
-from jaxmtt.world.scenario_io import (
+from jaxmtt.config.builtin_scenarios import builtin, builtin_description, list_builtins
+from jaxmtt.config.toml_io import (
     load_scenario,
     scenario_from_dict,
     scenario_to_toml,
     schema_keys,
 )
-from jaxmtt.world.scenarios import builtin, builtin_description, list_builtins
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -365,7 +365,7 @@ def test_toml_round_trip_floats(fov, alpha, lo, extra, seed):
 
 
 _HASH_SNIPPET = (
-    "import sys; from jaxmtt.world.scenario_io import load_scenario; "
+    "import sys; from jaxmtt.config.toml_io import load_scenario; "
     "print(load_scenario(sys.argv[1]).config_hash())"
 )
 
@@ -937,7 +937,7 @@ def test_suspicious_settings_warn_and_strict_makes_them_errors(tmp_path, capsys,
 def test_reach_rule_uses_the_route_segments():
     import numpy as np
 
-    from jaxmtt.world.scenario_checks import target_distances
+    from jaxmtt.config.scenario_checks import target_distances
 
     sc = builtin("parking")
     d = target_distances(sc)

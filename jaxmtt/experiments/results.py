@@ -247,7 +247,7 @@ def load_results(root: str | Path, *, verify: bool = True) -> Results:
             what the manifest records: missing from it, of another size or SHA-256, not a
             regular file.
     """
-    from jaxmtt.world.scenario_io import scenario_from_dict
+    from jaxmtt.config.toml_io import scenario_from_dict
 
     root = Path(root)
     ident = read_identity(root)

@@ -783,7 +783,7 @@ def run_command(args) -> int:
     import dataclasses
 
     from jaxmtt.config import ConfigError
-    from jaxmtt.world.scenario_io import load_scenario
+    from jaxmtt.config.toml_io import load_scenario
 
     scenario = load_scenario(args.scenario)
     if args.epochs is not None:

@@ -170,7 +170,7 @@ def sweep_points(scenario: Scenario, axes: Sequence[SweepAxis]) -> list[SweepPoi
             scenario (the message names the point and the scenario's own error).
     """
     from jaxmtt.config import ConfigError, ScenarioError
-    from jaxmtt.world.scenario_io import scenario_from_dict
+    from jaxmtt.config.toml_io import scenario_from_dict
 
     raw = scenario.to_dict(resolved=False)
     points = []

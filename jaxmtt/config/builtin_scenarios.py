@@ -34,20 +34,22 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
-from jaxmtt.config import (
-    AgentConfig,
-    ConsensusConfig,
+from jaxmtt.config.errors import ScenarioError
+from jaxmtt.config.map_truth import (
     ForestConfig,
     MapConfig,
-    PlannerConfig,
     RouteConfig,
-    Scenario,
-    ScenarioError,
+    TruthConfig,
+    forest_capacity,
+)
+from jaxmtt.config.scenario import Scenario
+from jaxmtt.config.sections import (
+    AgentConfig,
+    ConsensusConfig,
+    PlannerConfig,
     SensorConfig,
     SimConfig,
     TrackerConfig,
-    TruthConfig,
-    forest_capacity,
 )
 
 #: Vegetation of the paper's parking lot, ``(x_min, x_max, y_min, y_max)`` (m).

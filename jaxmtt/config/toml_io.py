@@ -30,27 +30,26 @@ import warnings
 from collections.abc import Mapping
 from typing import Any
 
-from jaxmtt.config import (
-    COMMS_FAULT_DEFAULTS,
-    AgentConfig,
+from jaxmtt.config.builtin_scenarios import builtin, list_builtins
+from jaxmtt.config.errors import (
     ConfigError,
-    ConsensusConfig,
-    ForestConfig,
-    MapConfig,
-    PlannerConfig,
-    RouteConfig,
-    Scenario,
     ScenarioError,
     ScenarioWarning,
-    SensorConfig,
-    SimConfig,
-    TrackerConfig,
-    TruthConfig,
-    check_fidelity_usable,
     format_key_path,
     show_value,
 )
-from jaxmtt.world.scenarios import builtin, list_builtins
+from jaxmtt.config.map_truth import ForestConfig, MapConfig, RouteConfig, TruthConfig
+from jaxmtt.config.scenario import Scenario
+from jaxmtt.config.sections import (
+    COMMS_FAULT_DEFAULTS,
+    AgentConfig,
+    ConsensusConfig,
+    PlannerConfig,
+    SensorConfig,
+    SimConfig,
+    TrackerConfig,
+    check_fidelity_usable,
+)
 
 __all__ = [
     "ScenarioError",
@@ -603,7 +602,7 @@ def ignored_settings(scenario: Scenario, written: Mapping[str, Any]) -> list[str
     * ``[consensus]``: the communication faults (``p_loss``, ``dropout``,
       ``max_tracks_per_message``) with ``iterations = 0`` (no messages to lose);
     * and the valid but probably unintended settings of
-      :func:`jaxmtt.world.scenario_checks.suspicious_settings` (an unused ``truth_seed``,
+      :func:`jaxmtt.config.scenario_checks.suspicious_settings` (an unused ``truth_seed``,
       ``belief_tracks`` below the number of targets, no UAV able to reach any target).
 
     Args:
@@ -669,7 +668,7 @@ def ignored_settings(scenario: Scenario, written: Mapping[str, Any]) -> list[str
             "0 (no consensus, so no messages to lose or limit); remove "
             f"{'it' if len(faults) == 1 else 'them'}, or set iterations >= 1"
         )
-    from jaxmtt.world.scenario_checks import suspicious_settings
+    from jaxmtt.config.scenario_checks import suspicious_settings
 
     return out + suspicious_settings(scenario, written)
 

@@ -1,0 +1,647 @@
+"""The flat configuration sections: camera, agent, tracker, simulation, consensus, planner.
+
+Each is a :func:`jaxmtt.config.fields.section`: one :func:`~jaxmtt.config.fields.setting` line
+per field declares its default, range or choices and doc; the checks, ``to_dict`` and the
+docstrings' ``Attributes:`` are generated from them. Cross-field rules are each section's
+``_check``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from jaxmtt.config.checks import (
+    AGENTS_MAX,
+    DT_MAX,
+    LENGTH_MAX,
+    PERIOD_MAX,
+    ROLLOUTS_MAX,
+    SPEED_MAX,
+    STEPS_MAX,
+    _float,
+    _seq,
+    _set,
+    check_covariance,
+    check_number,
+    check_point,
+)
+from jaxmtt.config.choices import (
+    ASSOCIATIONS,
+    BASE_POLICY_SIGNS,
+    BELIEF_SELECT,
+    CONFIRMED_DELETION,
+    CONSENSUS_WEIGHTS,
+    COVERAGE,
+    DE_STRATEGIES,
+    EXACT_JPDA_MAX,
+    FIDELITIES,
+    LBP_MEAS_MAX,
+    MEAS_OVERFLOW,
+    REWARD_EVERY,
+    REWARDS,
+    ROLLOUT_ALPHA,
+    ROLLOUT_FUSION,
+    SEARCH,
+    TERMINALS,
+)
+from jaxmtt.config.errors import ConfigError, show_value
+from jaxmtt.config.fields import section, setting
+
+__all__ = [
+    "COMMS_FAULT_DEFAULTS",
+    "DROPOUTS_MAX",
+    "TIME_MAX",
+    "TRACKER_FIDELITY_REFUSAL",
+    "AgentConfig",
+    "ConsensusConfig",
+    "PlannerConfig",
+    "SensorConfig",
+    "SimConfig",
+    "TrackerConfig",
+    "check_fidelity_usable",
+]
+
+_POSITIVE = {"lo": 0.0, "lo_open": True}
+
+
+@section("sensor")
+class SensorConfig:
+    """A camera: square field of view and the paper's range-bearing noise."""
+
+    fov: float = setting(
+        20.0, doc="Side of the square field of view (m).", hi=LENGTH_MAX, **_POSITIVE
+    )
+    alpha: float = setting(0.1, doc="Sensing-quality factor in ``R``.", hi=1e6, **_POSITIVE)
+    r0: float = setting(
+        2.0, doc="Minimal effective range in ``R`` (m).", hi=LENGTH_MAX, **_POSITIVE
+    )
+
+
+@section("tracker")
+class TrackerConfig:
+    """Settings of every agent's tracker (JPDA + M-of-N track management)."""
+
+    p_d: float = setting(
+        0.9, doc="Detection probability assumed by the tracker.", lo=0.0, lo_open=True, hi=1.0
+    )
+    p_g: float = setting(
+        0.999,
+        doc="Gate probability (chi-square gate on the innovation).",
+        lo=0.0,
+        hi=1.0,
+        lo_open=True,
+        hi_open=True,
+    )
+    clutter_density: float = setting(
+        1e-4,
+        doc="False-alarm (and new-target) density assumed by JPDA, per m^2. The simulation can "
+        'have no clutter at all; JPDA still needs a density for the hypothesis "this '
+        'measurement is not from this track".',
+        lo=1e-12,
+        hi=1e3,
+    )
+    association: str = setting(
+        "exact",
+        doc='``"exact"`` (dynamic programming over measurement subsets) or ``"lbp"`` (loopy '
+        "belief propagation).",
+        choices=ASSOCIATIONS,
+    )
+    lbp_iterations: int = setting(
+        20, doc="Iterations of loopy belief propagation.", lo=1, hi=10_000
+    )
+    confirm_m: int = setting(
+        2,
+        doc="Confirmation needs ``confirm_m`` detections ...",
+        lo=1,
+        hi=64,
+        allows="integer in [1, confirm_n]",
+    )
+    confirm_n: int = setting(3, doc="... in the last ``confirm_n`` counted scans.", lo=1, hi=64)
+    delete_m: int = setting(
+        5,
+        doc="Deletion after ``delete_m`` misses ...",
+        lo=1,
+        hi=64,
+        allows="integer in [1, delete_n]",
+    )
+    delete_n: int = setting(5, doc="... in the last ``delete_n`` counted scans.", lo=1, hi=64)
+    max_pos_cov_trace: float = setting(
+        2000.0,
+        doc="Delete a track whose position-covariance trace exceeds this (m^2). It is what ends "
+        "a *coasting* track (a confirmed track that no measurement updates any more); a very "
+        "large value (``1e9``) disables it in practice.",
+        hi=1e12,
+        **_POSITIVE,
+    )
+    count_sigma: float = setting(
+        1.0,
+        doc="The counting rule's margin: a scan counts for a track when its predicted position "
+        "widened by ``count_sigma`` standard deviations per axis lies inside the FoV (and "
+        "outside occlusion), or when the track was detected (0 = the predicted position alone).",
+        lo=0.0,
+        hi=100.0,
+    )
+    coast_trace: float = setting(
+        25.0,
+        doc="A track whose predicted position-covariance trace exceeds this (m^2) is *coasting* "
+        "(no measurement has updated it for a while).",
+        hi=1e12,
+        **_POSITIVE,
+    )
+    priority_gating: bool = setting(
+        True,
+        doc="With ``true`` a coasting track, or one the camera is not expected to see (hidden "
+        "or out of view), may only take measurements that no other track gates: no coalescence "
+        "onto well-tracked neighbours (``docs/tracks.md``); ``false`` is plain JPDA.",
+    )
+    confirmed_deletion: str = setting(
+        "misses",
+        doc='``"misses"`` (the paper\'s M-of-N deletion of confirmed tracks) or ``"never"`` (the '
+        "authors' code: a confirmed track is only ended by ``max_pos_cov_trace``).",
+        choices=CONFIRMED_DELETION,
+    )
+    birth_vel_std: float = setting(
+        3.0,
+        doc="Standard deviation of the unknown velocity of a new track (m/s).",
+        hi=SPEED_MAX,
+        **_POSITIVE,
+    )
+    birth_cov: tuple[tuple[float, ...], ...] | None = setting(
+        None,
+        kind="custom",
+        doc="Optional explicit 4x4 initial covariance of a new track (overrides the default "
+        "``blockdiag(R(z), birth_vel_std^2 I)``).",
+        allows="(none), or a symmetric positive-definite 4x4 matrix, entries in [-1e12, 1e12]",
+    )
+    hit_threshold: float = setting(
+        0.5,
+        doc="A track counts a scan as a detection when ``1 - beta_0 >=`` this.",
+        lo=0.0,
+        lo_open=True,
+        hi=1.0,
+    )
+    max_tracks: int = setting(8, doc="Track slots per agent (static capacity ``T``).", lo=1, hi=256)
+    max_meas: int = setting(
+        6,
+        kind="custom",
+        doc="Measurement slots per scan (static capacity ``M``).",
+        allows=f'integer in [1, {EXACT_JPDA_MAX}] with association = "exact", [1, '
+        f'{LBP_MEAS_MAX}] with "lbp"',
+    )
+    meas_overflow: str = setting(
+        "error",
+        doc='``"error"`` (default): ``max_meas`` must hold every target plus a clutter margin '
+        '(checked when the scenario is loaded), so a scan never drops a detection; ``"drop"``: '
+        "``max_meas`` may be smaller; each scan packs its detections into the slots and, when "
+        "there are more, keeps a uniformly random ``max_meas`` of them. Simulated scans only: a "
+        "replayed scan must still fit its slots. For large maps of small cameras (``swarm``: 64 "
+        "targets, a few in any one view), where slots for every target would make each scan's "
+        "JPDA 64 measurements wide.",
+        choices=MEAS_OVERFLOW,
+    )
+
+    def _check(self) -> None:
+        o = "tracker"
+        for m, n in (("confirm_m", "confirm_n"), ("delete_m", "delete_n")):
+            if getattr(self, m) > getattr(self, n):
+                raise ConfigError(
+                    o,
+                    m,
+                    f" = {getattr(self, m)} exceeds {n} = {getattr(self, n)}: allowed "
+                    f"[1, {n}] ({m} of the last {n} scans)",
+                )
+        if self.birth_cov is not None:
+            _set(self, "birth_cov", check_covariance(o, "birth_cov", self.birth_cov, 4, limit=1e12))
+        hi_meas = EXACT_JPDA_MAX if self.association == "exact" else LBP_MEAS_MAX
+        check_number(o, "max_meas", self.max_meas, lo=1, hi=hi_meas, integer=True)
+
+    @property
+    def window(self) -> int:
+        """Length of the detection-history window, ``max(confirm_n, delete_n)``."""
+        return max(self.confirm_n, self.delete_n)
+
+
+@section("agent")
+class AgentConfig:
+    """One UAV: start position, camera, speed limit and base-policy parameters."""
+
+    start: tuple[float, float] = setting(
+        kind="custom", doc="Initial position ``(x, y)`` (m).", allows="a point inside the map"
+    )
+    sensor: SensorConfig = setting(
+        kind="custom",
+        doc="The agent's camera (a :class:`SensorConfig`; in TOML the flat keys ``fov``, "
+        "``alpha``, ``r0``).",
+        allows="a SensorConfig",
+        default_factory=SensorConfig,
+    )
+    v_max: float = setting(5.0, doc="Maximal speed (m/s).", hi=SPEED_MAX, **_POSITIVE)
+    v0: float = setting(
+        5.0,
+        doc="Speed of the base policy (m/s).",
+        hi=SPEED_MAX,
+        allows="in (0, v_max]",
+        **_POSITIVE,
+    )
+    d0: float | None = setting(
+        None,
+        kind="float",
+        optional=True,
+        doc="Base-policy radius (m): the base policy considers the tracks within ``d0``. "
+        "``None`` means the diagonal of the field of view, ``sensor.fov * sqrt(2)`` (the "
+        "paper's choice); see :attr:`base_radius`.",
+        hi=10 * LENGTH_MAX,
+        **_POSITIVE,
+    )
+
+    def _check(self) -> None:
+        o = "agent"
+        _set(self, "start", check_point(o, "start", self.start))
+        if not isinstance(self.sensor, SensorConfig):
+            raise ConfigError(o, "sensor", f" must be a SensorConfig, got {self.sensor!r}")
+        if self.v0 > self.v_max:
+            raise ConfigError(
+                o, "v0", f" = {self.v0!r} exceeds v_max = {self.v_max!r}: allowed (0, v_max]"
+            )
+
+    @property
+    def base_radius(self) -> float:
+        """The resolved base-policy radius: ``d0``, or the FoV diagonal when ``d0`` is None."""
+        return self.sensor.fov * math.sqrt(2.0) if self.d0 is None else self.d0
+
+    def to_dict(self, *, resolved: bool = False) -> dict[str, Any]:
+        """Flat dictionary as in a ``[[agents]]`` table (``d0`` resolved when ``resolved``)."""
+        return {
+            "start": list(self.start),
+            "fov": self.sensor.fov,
+            "alpha": self.sensor.alpha,
+            "r0": self.sensor.r0,
+            "v_max": self.v_max,
+            "v0": self.v0,
+            "d0": self.base_radius if resolved else self.d0,
+        }
+
+
+@section("sim")
+class SimConfig:
+    """The simulated world's timing and sensing."""
+
+    dt: float = setting(
+        0.2,
+        doc="Sensing step (s) (0.2 s = the paper's 5 Hz); the control period "
+        "``dt * steps_per_epoch`` is at most a day.",
+        hi=DT_MAX,
+        **_POSITIVE,
+    )
+    steps_per_epoch: int = setting(
+        5, doc="Sensing steps per control epoch (5: control at 1 Hz).", lo=1, hi=10_000
+    )
+    epochs: int = setting(
+        40,
+        doc="Control epochs per trial, with ``epochs * steps_per_epoch`` at most 10^7 sensing "
+        "steps.",
+        lo=1,
+        hi=1_000_000,
+    )
+    p_d: float = setting(0.9, doc="Simulated detection probability.", lo=0.0, lo_open=True, hi=1.0)
+    noise_scale: float = setting(
+        1.0,
+        doc="The simulated measurement noise covariance is ``noise_scale * R``.",
+        hi=1e6,
+        **_POSITIVE,
+    )
+    clutter_rate: float = setting(
+        0.0, doc="False alarms per m^2 of field of view per scan.", lo=0.0, hi=1e3
+    )
+
+    def _check(self) -> None:
+        o = "sim"
+        if self.epochs * self.steps_per_epoch > STEPS_MAX:
+            raise ConfigError(
+                o,
+                "epochs",
+                f" = {self.epochs} times steps_per_epoch = {self.steps_per_epoch} is "
+                f"{self.epochs * self.steps_per_epoch} sensing steps per trial: allowed at most "
+                f"{STEPS_MAX} (epochs <= {STEPS_MAX // self.steps_per_epoch} with this "
+                "steps_per_epoch)",
+            )
+        if self.dt * self.steps_per_epoch > PERIOD_MAX:
+            raise ConfigError(
+                o,
+                "dt",
+                f" = {self.dt!r} times steps_per_epoch = {self.steps_per_epoch} is a control "
+                f"period of {self.dt * self.steps_per_epoch!r} s: allowed at most {PERIOD_MAX!r} s "
+                "(one day)",
+            )
+
+    @property
+    def period(self) -> float:
+        """Control period ``dt * steps_per_epoch`` (s)."""
+        return self.dt * self.steps_per_epoch
+
+    @property
+    def n_steps(self) -> int:
+        """Sensing steps per trial, ``epochs * steps_per_epoch``."""
+        return self.epochs * self.steps_per_epoch
+
+
+#: Longest time of a dropout interval (s): the longest trial, ``STEPS_MAX * DT_MAX``.
+TIME_MAX = STEPS_MAX * DT_MAX
+#: Most rows of ``consensus.dropout``.
+DROPOUTS_MAX = 10_000
+#: The communication-fault fields of :class:`ConsensusConfig` and their defaults (no faults):
+#: left out of :meth:`Scenario.config_hash` at these values, so that configurations written
+#: before the faults existed keep their hash.
+COMMS_FAULT_DEFAULTS = {"p_loss": 0.0, "dropout": (), "max_tracks_per_message": 0}
+
+
+@section("consensus")
+class ConsensusConfig:
+    """Consensus (KLA information averaging) between agents in communication range.
+
+    ``p_loss``, ``dropout`` and ``max_tracks_per_message`` are communication faults of the
+    closed loop (``docs/consensus.md``, "Communication faults"); their defaults give the
+    fault-free network of the paper. The planner's imagined consensus ignores them
+    (``docs/planning.md``).
+    """
+
+    comm_range: float = setting(
+        200.0,
+        doc="Communication range d_c (m) (beyond the map's diagonal: always in range).",
+        lo=0.0,
+        hi=1e9,
+    )
+    iterations: int = setting(
+        5, doc="Consensus iterations L per sensing step (0 = no consensus).", lo=0, hi=1000
+    )
+    weights: str = setting(
+        "paper",
+        doc='``"paper"`` (``1 / (1 + d(i))``) or ``"metropolis"``.',
+        choices=CONSENSUS_WEIGHTS,
+    )
+    gate_prob: float = setting(
+        0.999,
+        doc="Gate probability of the track-to-track association.",
+        lo=0.0,
+        hi=1.0,
+        lo_open=True,
+        hi_open=True,
+    )
+    p_loss: float = setting(
+        0.0,
+        doc="Probability that a link's messages are lost in one consensus iteration: "
+        "independent per link, per iteration and per sensing step; a lost link is lost both "
+        "ways, and the weights are those of the links that worked. ``0`` (the default) is "
+        "static: no draw, the fault-free program; any other value is data.",
+        lo=0.0,
+        hi=1.0,
+    )
+    dropout: tuple[tuple[int, float, float], ...] = setting(
+        (),
+        kind="custom",
+        doc="Intervals in which an agent is out of the network, rows ``[agent, t_start, t_end]``: "
+        "the agent has no link at the sensing instants ``t`` with ``t_start <= t < t_end``; it "
+        "keeps tracking on its own and rejoins after. The agent indices are static, the times "
+        "data.",
+        allows=f"at most {DROPOUTS_MAX} rows; agent an integer index of the scenario's agents, "
+        f"0 <= t_start < t_end <= {TIME_MAX:g} (s)",
+    )
+    max_tracks_per_message: int = setting(
+        0,
+        doc="Bandwidth: at most this many tracks per message (``0`` = unlimited): each agent "
+        "sends, in every iteration, the shared tracks of smallest position-covariance trace "
+        "(ties: lower slot first).",
+        lo=0,
+        hi=256,
+    )
+    max_neighbours: int = setting(
+        0,
+        doc="Most links per agent (``0`` = no limit, the paper): each agent keeps its "
+        "``max_neighbours`` nearest neighbours in range (ties: lower index first) and a link is "
+        "used when both ends keep it (:func:`jaxmtt.consensus.graph.cap_degree`); the consensus "
+        "then visits that many neighbours instead of every agent (static: the cost of a large "
+        "fleet). The planner's information fidelity models the uncapped graph (the ``tracker`` "
+        "fidelity, which runs the closed loop's scan, the capped one).",
+        lo=0,
+        hi=AGENTS_MAX,
+    )
+
+    def _check(self) -> None:
+        o = "consensus"
+        rows = _seq(o, "dropout", self.dropout, "a list of rows [agent, t_start, t_end]")
+        if len(rows) > DROPOUTS_MAX:
+            raise ConfigError(
+                o, "dropout", f" has {len(rows)} rows: allowed at most {DROPOUTS_MAX}"
+            )
+        out = []
+        for k, row in enumerate(rows):
+            row = _seq(o, ("dropout", k), row, "a row [agent, t_start, t_end]")
+            if len(row) != 3:
+                raise ConfigError(
+                    o,
+                    ("dropout", k),
+                    f" = {show_value(row)} must be a row [agent, t_start, t_end] (3 numbers), "
+                    f"got {len(row)}",
+                )
+            agent = check_number(
+                o, ("dropout", k, 0), row[0], lo=0, hi=AGENTS_MAX - 1, integer=True
+            )
+            t0 = _float(o, ("dropout", k, 1), row[1], lo=0.0, hi=TIME_MAX)
+            t1 = _float(o, ("dropout", k, 2), row[2], lo=0.0, hi=TIME_MAX)
+            if not t0 < t1:
+                raise ConfigError(
+                    o,
+                    ("dropout", k),
+                    f" = {show_value(row)}: need t_start < t_end (the agent is out of the "
+                    "network for t_start <= t < t_end)",
+                )
+            out.append((int(agent), t0, t1))
+        _set(self, "dropout", tuple(out))
+
+    @property
+    def faults(self) -> bool:
+        """Whether any communication fault is set (loss, dropout or a bandwidth limit)."""
+        return bool(
+            self.dropout
+            or self.max_tracks_per_message
+            or not (isinstance(self.p_loss, float) and self.p_loss == 0.0)
+        )
+
+
+@section("planner")
+class PlannerConfig:
+    """Rollout planner settings (the planner itself lives in :mod:`jaxmtt.planning`)."""
+
+    horizon: int = setting(5, doc="Rollout horizon N (epochs).", lo=1, hi=100)
+    samples: int = setting(50, doc="Monte Carlo belief samples per Q-value.", lo=1, hi=100_000)
+    reward: str = setting(
+        "pos_cov_trace",
+        doc='``"pos_cov_trace"`` (minus the trace of the position covariances: the authors\' '
+        'code, default) or ``"info_trace"`` (the trace of the information matrices: the paper\'s '
+        'eq. 6); see ``docs/planning.md``, "Which reward".',
+        choices=REWARDS,
+    )
+    fidelity: str = setting(
+        "information",
+        doc='``"information"`` (information-filter imagination) or ``"tracker"`` (the full '
+        "tracker step inside the rollout; refused for planning for now, see "
+        ":func:`check_fidelity_usable`).",
+        choices=FIDELITIES,
+    )
+    population: int = setting(
+        16,
+        doc="Differential Evolution population per agent, with ``population * samples`` at most "
+        "10^7 rollouts per Q-value call.",
+        lo=4,
+        hi=100_000,
+    )
+    generations: int = setting(10, doc="DE generations.", lo=1, hi=100_000)
+    de_f: float = setting(0.8, doc="DE differential weight F.", lo=0.0, lo_open=True, hi=2.0)
+    de_cr: float = setting(0.9, doc="DE crossover probability CR.", lo=0.0, hi=1.0)
+    strategy: str = setting("rand1bin", doc="The DE mutation strategy.", choices=DE_STRATEGIES)
+    all_at_once_population_per_dim: int = setting(
+        8,
+        doc="Population of the joint (all-agents-at-once) problem per decision dimension (2 per "
+        "agent): the joint DE of 3 agents has 8 * 6 = 48 members by default (the population "
+        "grows with the dimension of the joint space).",
+        lo=2,
+        hi=100_000,
+    )
+    belief_tracks: int = setting(
+        6,
+        doc="Track slots of the planning belief (the confirmed tracks are compacted into this "
+        "many slots; which are kept when there are more: ``belief_select``).",
+        lo=1,
+        hi=256,
+    )
+    base_policy_sign: str = setting(
+        "toward",
+        doc='``"toward"`` (fly toward the chosen track, our default) or ``"paper"`` (the paper\'s '
+        "printed equation, which points away from it).",
+        choices=BASE_POLICY_SIGNS,
+    )
+    search: str = setting(
+        "uncertain",
+        doc='Base policy with no track within ``d0``: ``"uncertain"`` (fly toward the most '
+        'uncertain track anywhere in the agent\'s picture) or ``"none"`` (hover).',
+        choices=SEARCH,
+    )
+    coverage: str = setting(
+        "hover",
+        doc='Base policy of the closed loop with no track at all: ``"hover"`` or ``"bounce"`` '
+        "(straight flight reflected off the map's borders).",
+        choices=COVERAGE,
+    )
+    terminal: str = setting(
+        "none",
+        doc='Terminal cost of the Q-value at the end of the horizon: ``"none"`` or ``"mwtp"`` '
+        "(the authors' multiple weighted trace penalty, see ``docs/planning.md``).",
+        choices=TERMINALS,
+    )
+    mwtp_gamma: float = setting(
+        0.5,
+        doc="Weight ``gamma`` of the MWTP penalty ``gamma * distance * tr(P_pos)`` (1/m^2 per m "
+        "for the ``pos_cov_trace`` reward).",
+        lo=0.0,
+        hi=1e6,
+    )
+    rollout_alpha: str = setting(
+        "divide",
+        doc='How the imagined cameras use the sensing quality ``alpha``: ``"divide"`` (the '
+        "paper's ``R = alpha R_0``, so ``R^-1 = R_0^-1 / alpha``) or ``\"cancel\"`` (the authors' "
+        "rollout multiplies ``R^-1`` by ``alpha``, which cancels it: every imagined camera has "
+        "``alpha = 1``).",
+        choices=ROLLOUT_ALPHA,
+    )
+    rollout_fusion: str = setting(
+        "consensus",
+        doc='How the imagined sightings are fused: ``"consensus"`` (the closed loop\'s '
+        'consensus, ``W^L`` on the imagined proximity graph) or ``"central"`` (the authors\' '
+        "rollout: every sighting adds its full information to one shared belief).",
+        choices=ROLLOUT_FUSION,
+        allows='"consensus" or "central" ("central" needs fidelity = "information")',
+    )
+    reward_every: str = setting(
+        "epoch",
+        doc='How often the imagined rollout steps, observes and collects the reward: ``"epoch"`` '
+        "(once per control period: the authors' code, whose sample step is ``dt * factor = "
+        '1 s``) or ``"sensing_step"`` (at the sensing rate, as the closed loop senses; '
+        "``steps_per_epoch`` times the work).",
+        choices=REWARD_EVERY,
+    )
+    nbo_population_per_dim: int = setting(
+        4,
+        doc="DE population of the NBO policies per decision dimension: an agent's plan has "
+        "``2 N`` dimensions (``4 * 10 = 40`` members at the default horizon 5), the team's "
+        '``2 n N`` (see ``docs/planning.md``, "NBO").',
+        lo=1,
+        hi=10_000,
+    )
+    nbo_generations: int = setting(20, doc="DE generations of the NBO policies.", lo=1, hi=100_000)
+    belief_select: str = setting(
+        "uncertain",
+        doc="Which confirmed tracks fill the ``belief_tracks`` slots when there are more: "
+        '``"uncertain"`` (drop the most certain; default) or ``"near"`` (keep those nearest to '
+        "the planning agent: a local belief for large fleets, docs/planning.md).",
+        choices=BELIEF_SELECT,
+    )
+    local_agents: int = setting(
+        0,
+        doc="The fleet an agent imagines in its rollout (agent-by-agent and greedy): ``0`` "
+        "(default, the paper) every agent; ``m > 0`` the planning agent and its ``m - 1`` nearest "
+        "(ties: lower index), whose consensus runs on their own graph and whose mean reward is "
+        "the Q-value (a local fleet for large fleets: the cost of the per-agent rollout grows as "
+        "the square of the imagined agents; ``docs/planning.md``). At least the number of "
+        "agents: every agent.",
+        lo=0,
+        hi=AGENTS_MAX,
+    )
+
+    def _check(self) -> None:
+        o = "planner"
+        if self.population * self.samples > ROLLOUTS_MAX:
+            raise ConfigError(
+                o,
+                "population",
+                f" = {self.population} times samples = {self.samples} is "
+                f"{self.population * self.samples} imagined rollouts per Q-value call: allowed at "
+                f"most {ROLLOUTS_MAX}",
+            )
+        if self.rollout_fusion == "central" and self.fidelity == "tracker":
+            raise ConfigError(
+                o,
+                "rollout_fusion",
+                " = 'central' needs fidelity = 'information': the tracker fidelity runs the "
+                "closed loop's consensus (allowed: 'consensus' with fidelity = 'tracker')",
+            )
+
+
+#: Why ``planner.fidelity = "tracker"`` is refused for planning (None once it is usable again).
+#: Measured on the 2-core CPU (jax 0.10.2): ``q_values_from_samples`` jitted with the tracker
+#: fidelity at the planner's sizes (parking, population 32, 50 samples, horizon 5) compiled in
+#: 8-15 s and then never returned from its first call in 2 of 2 attempts: every one of the 23
+#: threads waited on a futex (the main thread in ``BlockUntilReady``, XLA's Eigen workers idle),
+#: no CPU was used. With ``XLA_FLAGS=--xla_cpu_enable_concurrency_optimized_scheduler=false``
+#: 3 of 3 calls returned, in 13 s each (a decision of agent-by-agent would take minutes); at a
+#: small size (population 8, 10 samples, horizon 3) 6 of 6 calls returned in 0.3 s. See
+#: ``docs/planning.md``.
+TRACKER_FIDELITY_REFUSAL: str | None = (
+    "is not available for planning: its Q-value, jitted at the planner's sizes, can deadlock "
+    "inside XLA's CPU runtime (the call never returns; every thread waits) and takes about 13 s "
+    'per population of 32 when it does return; use "information" (the default) until this is '
+    "fixed (jaxmtt issue 15, docs/planning.md)"
+)
+
+
+def check_fidelity_usable(planner: PlannerConfig) -> None:
+    """Refuse a planner fidelity that cannot be used for planning yet (see the constant above).
+
+    Called where a scenario enters a run (the scenario file loader, ``make_policy``), before
+    anything is compiled; the Q-value kernels themselves stay callable for tests and research.
+
+    Raises:
+        ConfigError: ``planner.fidelity`` is ``"tracker"`` (the message says why).
+    """
+    if planner.fidelity == "tracker" and TRACKER_FIDELITY_REFUSAL is not None:
+        raise ConfigError("planner", "fidelity", f' = "tracker" {TRACKER_FIDELITY_REFUSAL}')
