@@ -27,7 +27,7 @@ from jaxmtt.sensors.camera import CameraParams, measure
 from jaxmtt.tracks.management import empty_table
 from jaxmtt.tracks.tracker import tracker_step
 from jaxmtt.types import AgentState, TrackTable
-from jaxmtt.world.occlusion import OcclusionMap, with_circles
+from jaxmtt.world.occlusion import OcclusionMap, map_occlusion, with_circles
 
 if TYPE_CHECKING:
     from jaxtyping import Array, Float, Int
@@ -98,7 +98,7 @@ def fleet_params(
     """
     agents = scenario.agents
     F, Q = ncv_matrices(scenario.sim.dt, scenario.target_sigma_a)
-    occ = scenario.map.occlusion()
+    occ = map_occlusion(scenario.map)
     forest = getattr(scenario.map, "forest", None)
     if (forest is None) != (map_circles is None):
         raise ValueError(

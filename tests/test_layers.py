@@ -21,7 +21,7 @@ LAYER = {
     "config": 1,
     "numbers": 1,
     "models": 1,
-    "world": 1,
+    "world": 2,
     "sensors": 2,
     "filters": 2,
     "tracks": 3,

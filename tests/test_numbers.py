@@ -105,9 +105,9 @@ def test_polygons_of_different_sizes_are_one_number_each(parking):
     ]
     moved = _with(parking, map__polygons=tuple(tuple((x + 1, y) for x, y in p) for p in polys))
     assert split(moved)[0] == shape
-    from jaxmtt.world.occlusion import make_occlusion
+    from jaxmtt.world.occlusion import make_occlusion, map_occlusion
 
-    occ = fill(shape, [jnp.asarray(n) for n in numbers]).map.occlusion()
+    occ = map_occlusion(fill(shape, [jnp.asarray(n) for n in numbers]).map)
     ref = make_occlusion(sc.map.rects, sc.map.polygons)  # the Python-list path
     np.testing.assert_array_equal(occ.rects, ref.rects)
     np.testing.assert_array_equal(occ.polys, ref.polys)

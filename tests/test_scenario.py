@@ -40,6 +40,7 @@ from jaxmtt.config.toml_io import (
     scenario_to_toml,
     schema_keys,
 )
+from jaxmtt.world.occlusion import map_occlusion
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -195,7 +196,7 @@ def test_builtins_are_hashable_frozen_and_plain():
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.name = "x"  # type: ignore[misc]
     json.dumps(s.to_dict())  # JSON-ready
-    occ = s.map.occlusion()
+    occ = map_occlusion(s.map)
     assert occ.rects.shape == (4, 4) and occ.polys.shape[0] == 0
 
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,6 +9,7 @@ import pytest
 from scipy import stats
 
 import jaxmtt.world.truth as truth_mod
+from jaxmtt.config import MapConfig, RouteConfig, TruthConfig
 from jaxmtt.types import Truth
 from jaxmtt.world.truth import (
     generate_truth,
@@ -394,27 +393,14 @@ def test_replay_missing_file(tmp_path):
 
 
 def _route_cfg(**kw):
-    routes = tuple(
-        SimpleNamespace(start=tuple(r[0]), end=tuple(r[1]), waypoints=()) for r in PARKING
-    )
-    base = dict(
-        kind="route",
-        routes=routes,
-        n_targets=4,
-        speed_range=(1.0, 3.0),
-        levy_exponent=1.5,
-        levy_min_step=2.0,
-        levy_max_step=60.0,
-        bend=0.35,
-        truth_seed=0,
-        per_trial=False,
-        replay_file=None,
-    )
+    """A validated TruthConfig of the parking routes (fields overridden by ``kw``)."""
+    routes = tuple(RouteConfig(start=tuple(r[0]), end=tuple(r[1])) for r in PARKING)
+    base = dict(kind="route", routes=routes, n_targets=4, speed_range=(1.0, 3.0), **LEVY)
     base.update(kw)
-    return SimpleNamespace(**base)
+    return TruthConfig(**base)
 
 
-MAP = SimpleNamespace(x_range=X_RANGE, y_range=Y_RANGE, rects=(), polygons=())
+MAP = MapConfig(x_range=X_RANGE, y_range=Y_RANGE)
 
 
 class _Recorder:
@@ -440,8 +426,8 @@ def test_generate_truth_dispatch(tmp_path, monkeypatch):
     assert kwargs == dict(bend=0.2, speed_range=(1.0, 3.0), **LEVY)
     via = _route_cfg(
         routes=(
-            SimpleNamespace(start=(0, 0), end=(10, 0), waypoints=((5, 5), (6, 6))),
-            SimpleNamespace(start=(1, 1), end=(2, 2), waypoints=()),
+            RouteConfig(start=(0, 0), end=(10, 0), waypoints=((5, 5), (6, 6))),
+            RouteConfig(start=(1, 1), end=(2, 2)),
         ),
         n_targets=None,
     )
@@ -458,8 +444,13 @@ def test_generate_truth_dispatch(tmp_path, monkeypatch):
     generate_truth(key, _route_cfg(kind="levy", n_targets=None), MAP, 7, DT)
     assert levy.calls[1][0][1] == 4  # defaults to the number of routes
     path = _write(tmp_path, "t,target,x,y\n0,1,0,0\n2,1,2,0\n")
-    rp = generate_truth(key, _route_cfg(kind="replay", replay_file=str(path)), MAP, 10, DT)
+    replay = _route_cfg(kind="replay", replay_file=str(path), n_targets=None)
+    path.write_text("t,target,x,y\n0,1,9,9\n2,1,9,9\n")  # the truth is the bytes the config read
+    rp = generate_truth(key, replay, MAP, 10, DT)
     np.testing.assert_allclose(rp.pos[5, 0], [1.0, 0.0], atol=1e-6)
+    path.unlink()  # and it is not read again
+    np.testing.assert_array_equal(generate_truth(key, replay, MAP, 10, DT).pos, rp.pos)
+    # the configuration refuses what the dispatcher no longer checks
     with pytest.raises(ValueError, match="truth.kind"):
         generate_truth(key, _route_cfg(kind="spline"), MAP, 10, DT)
     with pytest.raises(ValueError, match="truth.n_targets"):
@@ -469,19 +460,13 @@ def test_generate_truth_dispatch(tmp_path, monkeypatch):
 
 
 def test_generate_truth_with_project_config(monkeypatch):
-    config = pytest.importorskip("jaxmtt.config")
-    if not all(hasattr(config, n) for n in ("TruthConfig", "RouteConfig", "MapConfig")):
-        pytest.skip("TruthConfig / RouteConfig / MapConfig not available yet")
-    try:
-        routes = (
-            config.RouteConfig(start=(27, 1), end=(51, 66), waypoints=((40, 30),)),
-            config.RouteConfig(start=(42, 7), end=(-24, -11)),
-        )
-        cfg = config.TruthConfig(kind="route", routes=routes)
-        lcfg = config.TruthConfig(kind="levy", n_targets=3)
-        map_cfg = config.MapConfig()
-    except (TypeError, ValueError) as exc:  # their constructor may differ from the brief
-        pytest.skip(f"cannot build the configs as briefed: {exc}")
+    routes = (
+        RouteConfig(start=(27, 1), end=(51, 66), waypoints=((40, 30),)),
+        RouteConfig(start=(42, 7), end=(-24, -11)),
+    )
+    cfg = TruthConfig(kind="route", routes=routes)
+    lcfg = TruthConfig(kind="levy", n_targets=3)
+    map_cfg = MapConfig()
     route, levy = _Recorder(), _Recorder()
     monkeypatch.setattr(truth_mod, "route_truth", route)
     monkeypatch.setattr(truth_mod, "levy_truth", levy)

@@ -11,7 +11,7 @@ import math
 import os
 from collections.abc import Sequence
 from dataclasses import fields
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from jaxmtt.config.checks import (
     COORD_MAX,
@@ -29,9 +29,6 @@ from jaxmtt.config.choices import FOREST_COUNTS, TRUTH_KINDS
 from jaxmtt.config.errors import ConfigError, FieldPath, show_value
 from jaxmtt.config.fields import section, setting
 from jaxmtt.config.replay import ReplayData, parse_replay
-
-if TYPE_CHECKING:
-    from jaxmtt.world.occlusion import OcclusionMap
 
 __all__ = [
     "FOREST_CAPACITY_MAX",
@@ -418,12 +415,6 @@ class MapConfig:
         """Whether ``point`` lies in the area (boundary included)."""
         x, y = point
         return self.x_range[0] <= x <= self.x_range[1] and self.y_range[0] <= y <= self.y_range[1]
-
-    def occlusion(self) -> OcclusionMap:
-        """The occluding regions as arrays, :func:`jaxmtt.world.occlusion.make_occlusion`."""
-        from jaxmtt.world.occlusion import make_occlusion  # lazy: keeps config free of JAX
-
-        return make_occlusion(self.rects, self.polygons, self.circles)
 
     def to_dict(self, *, resolved: bool = False) -> dict[str, Any]:
         """Fields as a JSON-ready dictionary (tuples become lists).

@@ -20,11 +20,14 @@ from typing import TYPE_CHECKING
 import jax
 import jax.numpy as jnp
 
+from jaxmtt.config.choices import CONSENSUS_WEIGHTS
+
 if TYPE_CHECKING:
     from jaxtyping import Array, Bool, Float, Int
 
-#: Weight kinds accepted by :func:`consensus_weights`.
-WEIGHT_KINDS = ("paper", "metropolis")
+#: Weight kinds accepted by :func:`consensus_weights` (``consensus.weights``, defined once in
+#: :mod:`jaxmtt.config.choices`).
+WEIGHT_KINDS = CONSENSUS_WEIGHTS
 
 #: ``fold_in`` tag of the message-loss key: ``fold_in(scan_key, COMMS_TAG)`` (a new stream,
 #: so the scan's other draws are unchanged; drawn only when ``consensus.p_loss`` is set).

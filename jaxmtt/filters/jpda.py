@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jaxmtt.config.choices import ASSOCIATIONS, EXACT_JPDA_MAX
 from jaxmtt.utils.linalg import NEG_INF, psd_solve, symmetrize
 
 if TYPE_CHECKING:
@@ -57,9 +58,9 @@ MAX_EXACT_MEASUREMENTS = 12
 
 #: Hard limit on ``min(T, M)`` for ``method='exact'`` (the tables grow as ``2**min(T, M)``);
 #: larger problems raise ``ValueError`` at trace time -- use ``method='lbp'`` for them.
-EXACT_HARD_LIMIT = 16
+EXACT_HARD_LIMIT = EXACT_JPDA_MAX
 
-_METHODS = ("exact", "lbp")
+_METHODS = ASSOCIATIONS
 _LOG_2PI = math.log(2.0 * math.pi)
 
 

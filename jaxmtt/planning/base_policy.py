@@ -34,17 +34,16 @@ from typing import TYPE_CHECKING
 import jax
 import jax.numpy as jnp
 
+from jaxmtt.config.choices import BASE_POLICY_SIGNS, SEARCH
 from jaxmtt.types import CONFIRMED, TrackTable
 from jaxmtt.utils.linalg import psd_inv
 
 if TYPE_CHECKING:
     from jaxtyping import Array, Bool, Float
 
-SIGNS = ("toward", "paper")
-#: ``planner.search`` choices (no track within ``d0``).
-SEARCH = ("uncertain", "none")
-#: ``planner.coverage`` choices (no track at all).
-COVERAGE = ("hover", "bounce")
+#: ``planner.base_policy_sign`` choices (defined once in :mod:`jaxmtt.config.choices`, like
+#: ``SEARCH``).
+SIGNS = BASE_POLICY_SIGNS
 
 
 def check_sign(sign: str) -> None:

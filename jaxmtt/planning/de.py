@@ -43,10 +43,14 @@ from typing import TYPE_CHECKING, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxmtt.config.choices import DE_STRATEGIES
+from jaxmtt.config.sections import PlannerConfig
+
 if TYPE_CHECKING:
     from jaxtyping import Array, Float, Int
 
-STRATEGIES = ("rand1bin", "best1bin")
+#: Mutation strategies (``planner.strategy``, defined once in :mod:`jaxmtt.config.choices`).
+STRATEGIES = DE_STRATEGIES
 BOUNDS_MODES = ("reflect", "clip")
 
 __all__ = [
@@ -86,9 +90,16 @@ def _is_real(value: object) -> bool:
     )
 
 
+#: The planner's defaults are the DE's (one definition: ``planner.population`` and friends).
+_PLANNER = PlannerConfig()
+
+
 @dataclass(frozen=True)
 class DESettings:
     """Static Differential Evolution settings (hashable: usable as a ``jax.jit`` static argument).
+
+    The defaults are the planner's (:class:`jaxmtt.config.PlannerConfig`: population 16,
+    10 generations, F 0.8, CR 0.9, rand1bin), so a DE built here and the planner's agree.
 
     Attributes:
         population: Population size ``P``, >= 4 (``rand1bin`` needs three members besides ``i``).
@@ -105,11 +116,11 @@ class DESettings:
         ValueError: Naming the field, the value and the allowed range.
     """
 
-    population: int = 32
-    generations: int = 20
-    F: float = 0.8
-    CR: float = 0.9
-    strategy: str = "rand1bin"
+    population: int = _PLANNER.population
+    generations: int = _PLANNER.generations
+    F: float = _PLANNER.de_f
+    CR: float = _PLANNER.de_cr
+    strategy: str = _PLANNER.strategy
     bounds_mode: str = "reflect"
     dither: tuple[float, float] | None = None
 

@@ -40,9 +40,6 @@ if TYPE_CHECKING:
     from jaxmtt.config import Scenario
     from jaxmtt.fleet import FleetParams
 
-#: ``planner.terminal`` choices.
-TERMINALS = ("none", "mwtp")
-
 
 def rollout_params(params: FleetParams, scenario: Scenario) -> FleetParams:
     """The fleet as the rollout imagines it.

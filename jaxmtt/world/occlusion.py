@@ -25,6 +25,8 @@ import numpy as np
 if TYPE_CHECKING:
     from jaxtyping import Array, Bool, Float
 
+    from jaxmtt.config import MapConfig
+
 
 #: The circles of a map without circles (the default of :attr:`OcclusionMap.circles`).
 NO_CIRCLES = np.zeros((0, 3), np.float32)
@@ -60,6 +62,11 @@ def with_circles(occ: OcclusionMap, circles: Float[Array, "C2 3"]) -> OcclusionM
     own = jnp.asarray(occ.circles)
     extra = jnp.asarray(circles).astype(own.dtype)
     return occ._replace(circles=jnp.concatenate([own, extra], axis=0))
+
+
+def map_occlusion(map_cfg: MapConfig) -> OcclusionMap:
+    """The occluding regions of a map configuration as arrays (:func:`make_occlusion`)."""
+    return make_occlusion(map_cfg.rects, map_cfg.polygons, map_cfg.circles)
 
 
 def make_occlusion(

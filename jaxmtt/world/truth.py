@@ -33,6 +33,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmtt.config.map_truth import MapConfig, TruthConfig
+from jaxmtt.config.replay import ReplayData, read_replay_data
 from jaxmtt.types import Truth
 
 if TYPE_CHECKING:
@@ -526,9 +528,10 @@ def read_replay_csv(path: str | os.PathLike) -> dict[int, np.ndarray]:
     Raises:
         ValueError: Naming the file (and the line, where there is one) and the problem.
     """
-    from jaxmtt.config import read_replay_data
+    return _by_target(read_replay_data(path))
 
-    data = read_replay_data(path)
+
+def _by_target(data: ReplayData) -> dict[int, np.ndarray]:
     out: dict[int, np.ndarray] = {}
     for k in np.unique(data.target).tolist():
         sel = data.target == k
@@ -537,8 +540,8 @@ def read_replay_csv(path: str | os.PathLike) -> dict[int, np.ndarray]:
     return out
 
 
-def replay_truth(csv_path: str | os.PathLike, n_steps: int, dt: float) -> Truth:
-    """Replay trajectories from a CSV file (see :func:`read_replay_csv`) at the sensing instants.
+def replay_truth(csv_path: str | os.PathLike | ReplayData, n_steps: int, dt: float) -> Truth:
+    """Replay trajectories (a CSV file, :func:`read_replay_csv`) at the sensing instants.
 
     Targets are ordered by ascending id (target index ``k`` = rank of its id). Target ``k`` exists
     at instant ``t_s = s * dt`` iff ``t_first <= t_s <= t_last`` (its first and last time stamps,
@@ -549,10 +552,12 @@ def replay_truth(csv_path: str | os.PathLike, n_steps: int, dt: float) -> Truth:
     a target outside the horizon is kept with ``exists`` all ``False``.
 
     Loading is plain numpy at call time (the file is read once, also under ``jax.jit``, where the
-    result becomes a constant).
+    result becomes a constant). A scenario passes the :class:`~jaxmtt.config.ReplayData` its
+    :class:`~jaxmtt.config.TruthConfig` read when it was built (:func:`generate_truth`), so the
+    file is not read again and the trajectories come from the bytes the configuration hashed.
 
     Args:
-        csv_path: The CSV file.
+        csv_path: The CSV file, or its rows as read by :func:`jaxmtt.config.read_replay_data`.
         n_steps: Number of steps; ``S = n_steps + 1`` instants.
         dt: Sensing interval (s), > 0.
 
@@ -565,7 +570,7 @@ def replay_truth(csv_path: str | os.PathLike, n_steps: int, dt: float) -> Truth:
     """
     n = _check_steps(n_steps)
     dt = _check_float("dt", dt, lo=0.0)
-    data = read_replay_csv(csv_path)
+    data = _by_target(csv_path) if isinstance(csv_path, ReplayData) else read_replay_csv(csv_path)
     t = np.arange(n + 1) * dt
     k_n = len(data)
     pos = np.zeros((n + 1, k_n, 2))
@@ -634,85 +639,49 @@ def truth_key(trial_key: Array | None, truth_seed: int, per_trial: bool) -> Arra
     return jax.random.fold_in(jax.random.PRNGKey(truth_seed), _TRUTH_TAG)
 
 
-def _point(value: Any) -> tuple[float, float]:
-    x, y = value
-    return float(x), float(y)
+def generate_truth(
+    key: Array, truth_cfg: TruthConfig, map_cfg: MapConfig, n_steps: int, dt: float
+) -> Truth:
+    """Ground truth from the scenario's validated truth and map configuration (a dispatcher).
 
-
-def generate_truth(key: Array, truth_cfg: Any, map_cfg: Any, n_steps: int, dt: float) -> Truth:
-    """Ground truth from the scenario's truth and map configuration (a thin dispatcher).
-
-    Reads by name:
-
-    * ``truth_cfg.kind``: ``"route"`` -> :func:`route_truth` on ``truth_cfg.routes`` (each with
-      ``start``, ``end`` and ``waypoints``, the intermediate points); ``"levy"`` ->
-      :func:`levy_truth` with ``truth_cfg.n_targets`` (``None``: the number of routes) walkers in
+    * ``truth_cfg.kind = "route"``: :func:`route_truth` on ``truth_cfg.routes`` (their points
+      padded to one length, :func:`pad_routes`), with ``bend``;
+    * ``"levy"``: :func:`levy_truth` with ``truth_cfg.num_targets`` walkers in
       ``map_cfg.x_range x map_cfg.y_range`` (``bend`` is not used: free flights have uniform
       headings);
-      ``"replay"`` -> :func:`replay_truth` of ``truth_cfg.replay_file`` (``key`` unused);
-    * ``speed_range``, ``levy_exponent``, ``levy_min_step``, ``levy_max_step``, ``bend``.
+    * ``"replay"``: :func:`replay_truth` of the rows ``truth_cfg`` read and checked when it was
+      built (``key`` unused; the file is not read again);
 
-    For ``"route"``, ``n_targets`` must be ``None``, 0 or the number of routes.
+    with ``speed_range``, ``levy_exponent``, ``levy_min_step`` and ``levy_max_step``. The
+    configuration checked every field and their consistency; nothing is checked again here.
 
     Args:
         key: Truth key (see :func:`trial_truth_key`).
-        truth_cfg: A ``TruthConfig``.
-        map_cfg: A ``MapConfig`` (ranges used by ``"levy"``).
+        truth_cfg: The scenario's :class:`~jaxmtt.config.TruthConfig`.
+        map_cfg: Its :class:`~jaxmtt.config.MapConfig` (ranges used by ``"levy"``).
         n_steps: Number of steps; ``S = n_steps + 1`` instants.
         dt: Sensing interval (s).
 
     Returns:
         The :class:`~jaxmtt.types.Truth`.
-
-    Raises:
-        ValueError: On an unknown ``kind`` or inconsistent fields.
     """
-    kind = getattr(truth_cfg, "kind", None)
     levy = dict(
-        speed_range=tuple(getattr(truth_cfg, "speed_range", (1.0, 3.0))),
-        levy_exponent=getattr(truth_cfg, "levy_exponent", 1.5),
-        levy_min_step=getattr(truth_cfg, "levy_min_step", 2.0),
-        levy_max_step=getattr(truth_cfg, "levy_max_step", 60.0),
+        speed_range=truth_cfg.speed_range,
+        levy_exponent=truth_cfg.levy_exponent,
+        levy_min_step=truth_cfg.levy_min_step,
+        levy_max_step=truth_cfg.levy_max_step,
     )
-    if kind == "route":
-        routes = tuple(getattr(truth_cfg, "routes", ()) or ())
-        if not routes:
-            raise ValueError("truth.routes must contain at least one route for kind = 'route'")
-        n_targets = getattr(truth_cfg, "n_targets", None)
-        if n_targets not in (None, 0, len(routes)):
-            raise ValueError(
-                f"truth.n_targets = {n_targets!r} does not match the {len(routes)} routes "
-                "(leave it unset or equal to the number of routes)"
-            )
-        points = [
-            [
-                _point(r.start),
-                *(_point(p) for p in (getattr(r, "waypoints", ()) or ())),
-                _point(r.end),
-            ]
-            for r in routes
-        ]
-        return route_truth(
-            key, pad_routes(points), n_steps, dt, bend=getattr(truth_cfg, "bend", 0.35), **levy
-        )
-    if kind == "levy":
-        n_targets = getattr(truth_cfg, "n_targets", None)
-        if n_targets is None:  # as TruthConfig: defaults to the number of routes given
-            n_targets = len(tuple(getattr(truth_cfg, "routes", ()) or ()))
+    if truth_cfg.kind == "route":
+        points = [r.points for r in truth_cfg.routes]
+        return route_truth(key, pad_routes(points), n_steps, dt, bend=truth_cfg.bend, **levy)
+    if truth_cfg.kind == "levy":
         return levy_truth(
             key,
-            n_targets,
+            truth_cfg.num_targets,
             n_steps,
             dt,
-            x_range=tuple(map_cfg.x_range),
-            y_range=tuple(map_cfg.y_range),
+            x_range=map_cfg.x_range,
+            y_range=map_cfg.y_range,
             **levy,
         )
-    if kind == "replay":
-        path = getattr(truth_cfg, "replay_file", None)
-        if not path:
-            raise ValueError("truth.replay_file must name a CSV file for kind = 'replay'")
-        return replay_truth(path, n_steps, dt)
-    raise ValueError(
-        f"truth.kind = {kind!r} is not allowed: choose one of ['route', 'levy', 'replay']"
-    )
+    return replay_truth(truth_cfg.replay_data(), n_steps, dt)
