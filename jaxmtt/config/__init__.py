@@ -102,6 +102,27 @@ TABLES = {
     "[planner]": PlannerConfig,
 }
 
+
+
+def settings_markdown() -> str:
+    """The text of ``docs/settings.md``: every setting of a scenario file, from its declaration."""
+    head = (
+        "# Settings reference\n\n"
+        "Every key of a scenario file's tables, its default, what it allows and what it means. "
+        "Generated from the declarations in `jaxmtt/config/sections.py` and "
+        "`jaxmtt/config/map_truth.py` (one `setting(...)` line per field, which also generates "
+        "the checks): do not edit by hand; regenerate with\n\n"
+        "```bash\n"
+        'python -c "import jaxmtt.config as c; print(c.settings_markdown(), end=\'\')" '
+        "> docs/settings.md\n"
+        "```\n\n"
+        "`tests/test_config_fields.py` fails when this page and the declarations differ. Top-level "
+        "keys (`name`, `base`, `target_sigma_a`), `add_*` arrays, cross-field rules and the format "
+        "are in [scenario.md](scenario.md).\n\n"
+    )
+    return head + settings_reference(TABLES)
+
+
 __all__ = [
     *_choices,
     "AGENTS_MAX",
@@ -162,6 +183,7 @@ __all__ = [
     "schema_keys",
     "section",
     "setting",
+    "settings_markdown",
     "settings_reference",
     "show_value",
 ]

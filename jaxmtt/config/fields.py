@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Callable
 from dataclasses import MISSING, dataclass, fields
 from typing import Any
@@ -240,6 +241,28 @@ def _default(f: dataclasses.Field) -> str:
     return str(list(_plain(v)) if isinstance(v, tuple) else v)
 
 
+def _markdown(text: str) -> str:
+    """A docstring fragment as Markdown: ``x`` -> `x`, :role:`x` -> `x`, one line, pipes escaped."""
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"`\1`", " ".join(text.split()))
+    return text.replace("``", "`").replace("|", "\\|")
+
+
+def _rows(cls: type) -> list[str]:
+    out = []
+    for f in fields(cls):
+        rule = f.metadata.get("rule")
+        if rule is None:
+            continue
+        nested = f.default_factory() if f.default_factory is not MISSING else None
+        if nested is not None and hasattr(type(nested), "_owner"):
+            out += _rows(type(nested))  # written flat in the table (an agent's camera)
+            continue
+        out.append(
+            f"| `{f.name}` | `{_default(f)}` | {_markdown(rule.allowed())} | {_markdown(rule.doc)} |"
+        )
+    return out
+
+
 def settings_reference(tables: dict[str, type]) -> str:
     """A Markdown reference of every declared field: table, key, default, allowed, meaning.
 
@@ -252,12 +275,5 @@ def settings_reference(tables: dict[str, type]) -> str:
     out = []
     for table, cls in tables.items():
         out += [f"## `{table}`", "", "| key | default | allowed | meaning |", "|---|---|---|---|"]
-        for f in fields(cls):
-            rule = f.metadata.get("rule")
-            if rule is None:
-                continue
-            doc = " ".join(rule.doc.split()).replace("|", "\\|")
-            allowed = rule.allowed().replace("|", "\\|")
-            out.append(f"| `{f.name}` | `{_default(f)}` | {allowed} | {doc} |")
-        out.append("")
+        out += [*_rows(cls), ""]
     return "\n".join(out)

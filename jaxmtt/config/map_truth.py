@@ -495,7 +495,12 @@ class TruthConfig:
     * ``"replay"``: positions read from ``replay_file`` (CSV ``t,target,x,y``), validated here.
     """
 
-    kind: str = setting("route", doc="How the targets move (see above).", choices=TRUTH_KINDS)
+    kind: str = setting(
+        "route",
+        doc='How the targets move: ``"route"`` (one target per route), ``"levy"`` (Levy walks) or '
+        '``"replay"`` (positions read from ``replay_file``); ``docs/scenario.md``, "Truth kinds".',
+        choices=TRUTH_KINDS,
+    )
     routes: tuple[RouteConfig, ...] = setting(
         (),
         kind="custom",

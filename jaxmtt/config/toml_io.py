@@ -253,8 +253,21 @@ _BY_ANNOTATION: dict[str, _Spec] = {
 }
 
 
+#: Declared kind (:class:`jaxmtt.config.fields.Rule`) -> TOML type; a choice is left to the
+#: dataclass, whose message names the allowed strings.
+_BY_KIND: dict[str, _Spec] = {"float": _NUMBER, "int": _INTEGER, "bool": _BOOLEAN}
+
+
+def _key_spec(f: dataclasses.Field) -> _Spec:
+    rule = f.metadata.get("rule")
+    if rule is None or rule.kind == "custom":  # structured values: by their annotation
+        return _BY_ANNOTATION.get(str(f.type), _Any())
+    spec = _BY_KIND.get(rule.kind, _Any())
+    return _Optional(spec) if rule.optional else spec
+
+
 def _flat_keys(cls: type) -> dict[str, _Spec]:
-    return {f.name: _BY_ANNOTATION.get(str(f.type), _Any()) for f in dataclasses.fields(cls)}
+    return {f.name: _key_spec(f) for f in dataclasses.fields(cls)}
 
 
 _AGENT = _Table(
