@@ -103,7 +103,6 @@ TABLES = {
 }
 
 
-
 def settings_markdown() -> str:
     """The text of ``docs/settings.md``: every setting of a scenario file, from its declaration."""
     head = (
@@ -113,7 +112,7 @@ def settings_markdown() -> str:
         "`jaxmtt/config/map_truth.py` (one `setting(...)` line per field, which also generates "
         "the checks): do not edit by hand; regenerate with\n\n"
         "```bash\n"
-        'python -c "import jaxmtt.config as c; print(c.settings_markdown(), end=\'\')" '
+        "python -c \"import jaxmtt.config as c; print(c.settings_markdown(), end='')\" "
         "> docs/settings.md\n"
         "```\n\n"
         "`tests/test_config_fields.py` fails when this page and the declarations differ. Top-level "

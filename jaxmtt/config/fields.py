@@ -257,9 +257,8 @@ def _rows(cls: type) -> list[str]:
         if nested is not None and hasattr(type(nested), "_owner"):
             out += _rows(type(nested))  # written flat in the table (an agent's camera)
             continue
-        out.append(
-            f"| `{f.name}` | `{_default(f)}` | {_markdown(rule.allowed())} | {_markdown(rule.doc)} |"
-        )
+        allowed, doc = _markdown(rule.allowed()), _markdown(rule.doc)
+        out.append(f"| `{f.name}` | `{_default(f)}` | {allowed} | {doc} |")
     return out
 
 
