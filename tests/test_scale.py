@@ -95,7 +95,7 @@ def test_capped_consensus_is_the_uncapped_one_on_the_capped_graph():
     assert not np.array_equal(np.asarray(got.mean), np.asarray(fleet.mean))
     holds_2 = np.any(np.abs(np.asarray(got.mean)[..., 0] + 30.0) < 2.0, axis=1)
     assert holds_2.sum() > 2
-    with pytest.raises(ValueError, match="max_neighbours must be an int >= 0"):
+    with pytest.raises(ValueError, match=r"consensus\.max_neighbours"):
         consensus(fleet, full, iterations=1, gate=GATE, max_neighbours=-1)
 
 

@@ -53,7 +53,14 @@ from jaxmtt.config.errors import (
     format_key_path,
     show_value,
 )
-from jaxmtt.config.fields import Rule, rules, section, setting, settings_reference
+from jaxmtt.config.fields import (
+    Rule,
+    check_field,
+    rules,
+    section,
+    setting,
+    settings_reference,
+)
 from jaxmtt.config.map_truth import (
     FOREST_CAPACITY_MAX,
     FOREST_OVERFLOW_MAX,
@@ -164,6 +171,7 @@ __all__ = [
     "check_bool",
     "check_choice",
     "check_covariance",
+    "check_field",
     "check_fidelity_usable",
     "check_interval",
     "check_number",

@@ -29,7 +29,7 @@ from typing import Any
 
 from jaxmtt.config.checks import _plain, check_bool, check_choice, check_number
 
-__all__ = ["Rule", "rules", "section", "setting", "settings_reference"]
+__all__ = ["Rule", "check_field", "rules", "section", "setting", "settings_reference"]
 
 _KINDS = ("float", "int", "bool", "choice", "custom")
 
@@ -219,6 +219,31 @@ def section(owner: str) -> Callable[[type], type]:
 def rules(cls: type) -> dict[str, Rule]:
     """The declared :class:`Rule` of each field of a :func:`section` class, in order."""
     return {f.name: f.metadata["rule"] for f in fields(cls) if "rule" in f.metadata}
+
+
+def check_field(cls: type, name: str, value: Any, *, owner: str) -> Any:
+    """Check a raw value against the declared rule of ``cls.name`` (a kernel called directly).
+
+    The kernels that take a configuration value as a Python number (``filters/jpda.py``,
+    ``consensus/fusion.py``, ``consensus/graph.py``) check it with the field's own declaration,
+    so its range is written once. An array (a scenario's number passed as data,
+    :mod:`jaxmtt.numbers`, or a tracer) passes through: the configuration checked it.
+
+    Args:
+        cls: The :func:`section` class declaring the field.
+        name: The field.
+        value: The value.
+        owner: What the message names as the owner (``"jpda"`` gives ``jpda.p_d = ...``).
+
+    Returns:
+        The value, normalised as the section stores it.
+
+    Raises:
+        ConfigError: The value is outside the declared range or choices.
+    """
+    if hasattr(value, "aval") or getattr(value, "ndim", 0) > 0:
+        return value
+    return rules(cls)[name].check(owner, name, value)
 
 
 def _default(f: dataclasses.Field) -> str:

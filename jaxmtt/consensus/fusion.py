@@ -24,7 +24,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from jaxmtt.consensus.graph import WEIGHT_KINDS, cap_degree, consensus_weights
+from jaxmtt.config import ConsensusConfig, check_field
+from jaxmtt.consensus.graph import cap_degree, consensus_weights
 from jaxmtt.types import CONFIRMED, EMPTY, TENTATIVE, TrackTable
 from jaxmtt.utils.assignment import linear_assignment
 from jaxmtt.utils.linalg import mahalanobis_sq, psd_inv, psd_solve, symmetrize
@@ -409,21 +410,17 @@ def consensus(
         ValueError: On an invalid ``iterations``, ``weights``, ``gate``, ``share``,
             ``links`` shape or ``max_tracks_per_message``.
     """
-    if isinstance(iterations, bool) or not isinstance(iterations, numbers.Integral):
-        raise ValueError(f"iterations must be an int >= 0, got {iterations!r}")
-    if iterations < 0:
-        raise ValueError(f"iterations must be an int >= 0, got {iterations!r}")
-    if weights not in WEIGHT_KINDS:
-        raise ValueError(f"weights must be one of {WEIGHT_KINDS}, got {weights!r}")
+    for name, value in (
+        ("iterations", iterations),
+        ("weights", weights),
+        ("max_tracks_per_message", max_tracks_per_message),
+        ("max_neighbours", max_neighbours),
+    ):  # the configuration's declared checks (consensus.<name>)
+        check_field(ConsensusConfig, name, value, owner="consensus")
     if share not in SHARE_MODES:
         raise ValueError(f"share must be one of {SHARE_MODES}, got {share!r}")
     _check_positive("gate", gate)
-    k_msg = max_tracks_per_message
-    if isinstance(k_msg, bool) or not isinstance(k_msg, numbers.Integral) or k_msg < 0:
-        raise ValueError(f"max_tracks_per_message must be an int >= 0, got {k_msg!r}")
-    d_cap = max_neighbours
-    if isinstance(d_cap, bool) or not isinstance(d_cap, numbers.Integral) or d_cap < 0:
-        raise ValueError(f"max_neighbours must be an int >= 0, got {d_cap!r}")
+    k_msg, d_cap = max_tracks_per_message, max_neighbours
 
     adj = jnp.asarray(adj, dtype=bool)
     visit = None  # [n, D]: the agents each agent visits (None: all of them)

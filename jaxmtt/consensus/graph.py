@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import jax
 import jax.numpy as jnp
 
+from jaxmtt.config import ConsensusConfig, check_field
 from jaxmtt.config.choices import CONSENSUS_WEIGHTS
 
 if TYPE_CHECKING:
@@ -56,8 +57,8 @@ def proximity_graph(
     Raises:
         ValueError: If ``comm_range`` is a number that is negative or not finite.
     """
-    if isinstance(comm_range, numbers.Real) and not (0.0 <= float(comm_range) < float("inf")):
-        raise ValueError(f"comm_range must be a finite number >= 0, got {comm_range!r}")
+    if isinstance(comm_range, numbers.Real):  # consensus.comm_range's declared check
+        check_field(ConsensusConfig, "comm_range", comm_range, owner="consensus")
     positions = jnp.asarray(positions)
     n = positions.shape[0]
     diff = positions[:, None, :] - positions[None, :, :]

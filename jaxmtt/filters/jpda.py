@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jaxmtt.config import TrackerConfig, check_field
 from jaxmtt.config.choices import ASSOCIATIONS, EXACT_JPDA_MAX
 from jaxmtt.utils.linalg import NEG_INF, psd_solve, symmetrize
 
@@ -65,36 +66,15 @@ _LOG_2PI = math.log(2.0 * math.pi)
 
 
 # --------------------------------------------------------------------------------------------
-# Parameter validation (plain Python, before anything is traced). A JAX array is a scenario's
-# number passed as data (``jaxmtt.numbers``), validated by the configuration: passed through.
+# Parameter validation (plain Python, before anything is traced): the configuration's declared
+# checks. A JAX array is a scenario's number passed as data (``jaxmtt.numbers``), validated by
+# the configuration: passed through.
 # --------------------------------------------------------------------------------------------
 
 
-def _check_open01(name: str, value: float) -> float:
-    if isinstance(value, jax.Array):
-        return value
-    v = float(value)
-    if not 0.0 < v < 1.0:
-        raise ValueError(f"{name} must lie in the open interval (0, 1), got {value!r}")
-    return v
-
-
-def _check_p_d(p_d: float) -> float:
-    if isinstance(p_d, jax.Array):
-        return p_d
-    v = float(p_d)
-    if not 0.0 < v <= 1.0:
-        raise ValueError(f"p_d must lie in (0, 1], got {p_d!r}")
-    return v
-
-
-def _check_positive(name: str, value: float) -> float:
-    if isinstance(value, jax.Array):
-        return value
-    v = float(value)
-    if not (v > 0.0 and math.isfinite(v)):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return v
+def _tracker_value(name: str, value: float) -> float:
+    """``tracker.<name>``'s declared check (its range is written once, in the configuration)."""
+    return check_field(TrackerConfig, name, value, owner="jpda")
 
 
 def _log(x):
@@ -170,7 +150,7 @@ def gate_threshold(p_g: float, dim: int = 2) -> float:
     """
     if isinstance(p_g, jax.Array) and dim == 2:  # a number passed as data (validated upstream)
         return -2.0 * jnp.log1p(-p_g)
-    p = _check_open01("p_g", p_g)
+    p = _tracker_value("p_g", p_g)
     if isinstance(dim, bool) or int(dim) != dim or dim < 1:
         raise ValueError(f"dim must be an integer >= 1, got {dim!r}")
     dim = int(dim)
@@ -277,9 +257,9 @@ def association_log_weights(
     Raises:
         ValueError: If a parameter is outside its range.
     """
-    p_d = _check_p_d(p_d)
-    p_g = _check_open01("p_g", p_g)
-    lam = _check_positive("clutter_density", clutter_density)
+    p_d = _tracker_value("p_d", p_d)
+    p_g = _tracker_value("p_g", p_g)
+    lam = _tracker_value("clutter_density", clutter_density)
     dtype = jnp.result_type(log_lik, jnp.float32)
     tv = track_valid.astype(bool)
     ok = gated.astype(bool) & tv[:, None]
