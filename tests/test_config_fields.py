@@ -10,7 +10,7 @@ import pytest
 
 import jaxmtt.config as config
 from jaxmtt.config import ConfigError, rules, section, setting
-from jaxmtt.config.toml_io import _flat_keys
+from jaxmtt.config.toml_io import flat_keys
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -102,7 +102,7 @@ def test_every_field_is_declared_documented_and_typed_for_toml():
         for name in names:
             assert f"    {name}: " in cls.__doc__, (cls.__name__, name)
             assert declared[name].doc.strip()
-        keys = _flat_keys(cls)
+        keys = flat_keys(cls)
         for name, rule in declared.items():
             if rule.kind in ("float", "int", "bool"):
                 assert keys[name].desc != "any value", (cls.__name__, name)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxmtt.config.errors import ConfigError, FieldPath, _as_path, format_key_path, show_value
+from jaxmtt.config.errors import ConfigError, FieldPath, as_path, format_key_path, show_value
 
 # Bounds that keep every number the program computes finite and every integer within its type
 # (float32 reaches 3.4e38, int32 2.1e9), with room for squares and products: map coordinates and
@@ -31,7 +31,7 @@ ROLLOUTS_MAX = 10_000_000
 
 
 def _fmt_field(owner: str, name: FieldPath) -> str:
-    return format_key_path((owner, *_as_path(name)))
+    return format_key_path((owner, *as_path(name)))
 
 
 def check_number(
@@ -89,7 +89,7 @@ def check_covariance(
 
     ``limit`` (when given) bounds every entry to ``[-limit, limit]``.
     """
-    path = _as_path(name)
+    path = as_path(name)
     shown = show_value(value)
     if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray):
         raise ConfigError(owner, path, f" = {shown} must be a {dim}x{dim} matrix (list of lists)")
@@ -129,7 +129,8 @@ def check_covariance(
     return tuple(rows)
 
 
-def _seq(owner: str, path: FieldPath, value: Any, what: str) -> tuple:
+def check_sequence(owner: str, path: FieldPath, value: Any, what: str) -> tuple:
+    """Raise :class:`ConfigError` unless ``value`` is a sequence (``what`` names it); as a tuple."""
     if isinstance(value, str | bytes | dict) or not isinstance(value, Sequence | np.ndarray):
         raise ConfigError(owner, path, f" must be {what}, got {show_value(value)}")
     return tuple(value)
@@ -142,8 +143,8 @@ def check_point(
 
     ``bound`` (when given) bounds both coordinates to ``[-bound, bound]``.
     """
-    path = _as_path(name)
-    seq = _seq(owner, path, value, "a point [x, y]")
+    path = as_path(name)
+    seq = check_sequence(owner, path, value, "a point [x, y]")
     if len(seq) != 2:
         raise ConfigError(
             owner,
@@ -168,8 +169,8 @@ def check_interval(
     ``lo`` (when given) is an exclusive lower bound on ``low``; ``bound`` (when given) bounds
     both numbers to ``[-bound, bound]``.
     """
-    path = _as_path(name)
-    seq = _seq(owner, path, value, "a pair [low, high]")
+    path = as_path(name)
+    seq = check_sequence(owner, path, value, "a pair [low, high]")
     if len(seq) != 2:
         raise ConfigError(
             owner,
@@ -186,16 +187,18 @@ def check_interval(
     return (a, b)
 
 
-def _float(owner: str, name: FieldPath, value: Any, **kw: Any) -> float:
+def check_float(owner: str, name: FieldPath, value: Any, **kw: Any) -> float:
+    """:func:`check_number`, returning the value as a Python float."""
     return float(check_number(owner, name, value, **kw))
 
 
-def _set(obj: Any, name: str, value: Any) -> None:
+def set_field(obj: Any, name: str, value: Any) -> None:
+    """Store a normalised value on a frozen dataclass (from its checks)."""
     object.__setattr__(obj, name, value)
 
 
-def _plain(value: Any) -> Any:
+def plain(value: Any) -> Any:
     """Tuples to lists, recursively (for JSON / TOML output)."""
     if isinstance(value, tuple | list):
-        return [_plain(v) for v in value]
+        return [plain(v) for v in value]
     return value

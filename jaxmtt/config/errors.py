@@ -31,7 +31,7 @@ def format_key_path(parts: Sequence[str | int]) -> str:
     return out
 
 
-def _as_path(name: FieldPath) -> tuple[str | int, ...]:
+def as_path(name: FieldPath) -> tuple[str | int, ...]:
     return (name,) if isinstance(name, str) else tuple(name)
 
 
@@ -78,7 +78,7 @@ class ConfigError(ValueError):
 
     def __init__(self, owner: str, path: FieldPath, detail: str):
         self.owner = owner
-        self.path = _as_path(path)
+        self.path = as_path(path)
         self.detail = detail
         super().__init__(format_key_path((owner, *self.path)) + detail)
 

@@ -27,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
-from jaxmtt.config.checks import _plain, check_bool, check_choice, check_number
+from jaxmtt.config.checks import check_bool, check_choice, check_number, plain
 
 __all__ = ["Rule", "check_field", "rules", "section", "setting", "settings_reference"]
 
@@ -180,7 +180,7 @@ def _post_init(self: Any) -> None:
 
 def _to_dict(self: Any) -> dict[str, Any]:
     """Fields as a JSON-ready dictionary (tuples become lists)."""
-    return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+    return {f.name: plain(getattr(self, f.name)) for f in fields(self)}
 
 
 def _attributes_doc(cls: type) -> str:
@@ -263,7 +263,7 @@ def _default(f: dataclasses.Field) -> str:
         return f'"{v}"'
     if isinstance(v, float) and math.isfinite(v):
         return repr(v)
-    return str(list(_plain(v)) if isinstance(v, tuple) else v)
+    return str(list(plain(v)) if isinstance(v, tuple) else v)
 
 
 def _markdown(text: str) -> str:

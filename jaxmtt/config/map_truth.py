@@ -17,13 +17,13 @@ from jaxmtt.config.checks import (
     COORD_MAX,
     LENGTH_MAX,
     SPEED_MAX,
-    _float,
-    _plain,
-    _seq,
-    _set,
+    check_float,
     check_interval,
     check_number,
     check_point,
+    check_sequence,
+    plain,
+    set_field,
 )
 from jaxmtt.config.choices import FOREST_COUNTS, TRUTH_KINDS
 from jaxmtt.config.errors import ConfigError, FieldPath, show_value
@@ -205,7 +205,7 @@ class ForestConfig:
         o = "map.forest"
         for name in ("x_range", "y_range"):
             if getattr(self, name) is not None:
-                _set(self, name, check_interval(o, name, getattr(self, name), bound=COORD_MAX))
+                set_field(self, name, check_interval(o, name, getattr(self, name), bound=COORD_MAX))
         if self.capacity * self.attempts > FOREST_PROPOSALS_MAX:
             raise ConfigError(
                 o,
@@ -226,7 +226,7 @@ class ForestConfig:
 
     def to_dict(self, map_cfg: MapConfig | None = None) -> dict[str, Any]:
         """Fields as a JSON-ready dictionary; with ``map_cfg`` an unset canvas is resolved."""
-        d = {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+        d = {f.name: plain(getattr(self, f.name)) for f in fields(self)}
         if map_cfg is not None:
             xr, yr = self.canvas(map_cfg)
             d["x_range"], d["y_range"] = list(xr), list(yr)
@@ -279,15 +279,15 @@ class MapConfig:
 
     def _check(self) -> None:
         o = "map"
-        _set(self, "x_range", check_interval(o, "x_range", self.x_range, bound=COORD_MAX))
-        _set(self, "y_range", check_interval(o, "y_range", self.y_range, bound=COORD_MAX))
+        set_field(self, "x_range", check_interval(o, "x_range", self.x_range, bound=COORD_MAX))
+        set_field(self, "y_range", check_interval(o, "y_range", self.y_range, bound=COORD_MAX))
         what = "a list of rectangles [x_min, x_max, y_min, y_max]"
         rects = []
-        rect_seq = _seq(o, "rects", self.rects, what)
+        rect_seq = check_sequence(o, "rects", self.rects, what)
         if len(rect_seq) > 10_000:
             raise ConfigError(o, "rects", f" has {len(rect_seq)} rectangles: allowed at most 10000")
         for i, r in enumerate(rect_seq):
-            r_seq = _seq(o, ("rects", i), r, "a rectangle [x_min, x_max, y_min, y_max]")
+            r_seq = check_sequence(o, ("rects", i), r, "a rectangle [x_min, x_max, y_min, y_max]")
             if len(r_seq) != 4:
                 raise ConfigError(
                     o,
@@ -307,14 +307,14 @@ class MapConfig:
                     "(order is [x_min, x_max, y_min, y_max])",
                 )
             rects.append((x0, x1, y0, y1))
-        _set(self, "rects", tuple(rects))
+        set_field(self, "rects", tuple(rects))
         polys = []
         what = "a list of polygons (lists of [x, y] vertices)"
-        poly_seq = _seq(o, "polygons", self.polygons, what)
+        poly_seq = check_sequence(o, "polygons", self.polygons, what)
         if len(poly_seq) > 1_000:
             raise ConfigError(o, "polygons", f" has {len(poly_seq)} polygons: allowed at most 1000")
         for i, p in enumerate(poly_seq):
-            p_seq = _seq(o, ("polygons", i), p, "a polygon (a list of [x, y] vertices)")
+            p_seq = check_sequence(o, ("polygons", i), p, "a polygon (a list of [x, y] vertices)")
             if len(p_seq) > 1_000:
                 raise ConfigError(
                     o,
@@ -356,13 +356,13 @@ class MapConfig:
                     "enclose a positive area",
                 )
             polys.append(pts)
-        _set(self, "polygons", tuple(polys))
+        set_field(self, "polygons", tuple(polys))
         circles = []
-        circ_seq = _seq(o, "circles", self.circles, "a list of circles [x, y, r]")
+        circ_seq = check_sequence(o, "circles", self.circles, "a list of circles [x, y, r]")
         if len(circ_seq) > 10_000:
             raise ConfigError(o, "circles", f" has {len(circ_seq)} circles: allowed at most 10000")
         for i, c in enumerate(circ_seq):
-            c_seq = _seq(o, ("circles", i), c, "a circle [x, y, r]")
+            c_seq = check_sequence(o, ("circles", i), c, "a circle [x, y, r]")
             if len(c_seq) != 3:
                 raise ConfigError(
                     o,
@@ -373,9 +373,9 @@ class MapConfig:
                 float(check_number(o, ("circles", i, j), v, lo=-10 * COORD_MAX, hi=10 * COORD_MAX))
                 for j, v in enumerate(c_seq[:2])
             )
-            r = _float(o, ("circles", i, 2), c_seq[2], lo=0.0, lo_open=True, hi=LENGTH_MAX)
+            r = check_float(o, ("circles", i, 2), c_seq[2], lo=0.0, lo_open=True, hi=LENGTH_MAX)
             circles.append((x, y, r))
-        _set(self, "circles", tuple(circles))
+        set_field(self, "circles", tuple(circles))
         if self.forest is not None:
             self._check_forest()
 
@@ -428,7 +428,7 @@ class MapConfig:
             v = getattr(self, f.name)
             if f.name == "circles" and not v or f.name == "forest" and v is None:
                 continue
-            d[f.name] = v.to_dict(self if resolved else None) if f.name == "forest" else _plain(v)
+            d[f.name] = v.to_dict(self if resolved else None) if f.name == "forest" else plain(v)
         return d
 
 
@@ -451,10 +451,10 @@ class RouteConfig:
 
     def _check(self) -> None:
         o = "route"
-        _set(self, "start", check_point(o, "start", self.start))
-        _set(self, "end", check_point(o, "end", self.end))
-        wps = _seq(o, "waypoints", self.waypoints, "a list of points [x, y]")
-        _set(
+        set_field(self, "start", check_point(o, "start", self.start))
+        set_field(self, "end", check_point(o, "end", self.end))
+        wps = check_sequence(o, "waypoints", self.waypoints, "a list of points [x, y]")
+        set_field(
             self, "waypoints", tuple(check_point(o, ("waypoints", i), w) for i, w in enumerate(wps))
         )
         names: list[FieldPath] = ["start", *(("waypoints", i) for i in range(len(wps))), "end"]
@@ -481,7 +481,7 @@ class RouteConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Fields as a JSON-ready dictionary (tuples become lists)."""
-        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+        return {f.name: plain(getattr(self, f.name)) for f in fields(self)}
 
 
 @section("truth")
@@ -559,12 +559,12 @@ class TruthConfig:
 
     def _check(self) -> None:
         o = "truth"
-        routes = _seq(o, "routes", self.routes, "a list of RouteConfig")
+        routes = check_sequence(o, "routes", self.routes, "a list of RouteConfig")
         for i, r in enumerate(routes):
             if not isinstance(r, RouteConfig):
                 raise ConfigError(o, ("routes", i), f" must be a RouteConfig, got {r!r}")
-        _set(self, "routes", routes)
-        _set(
+        set_field(self, "routes", routes)
+        set_field(
             self,
             "speed_range",
             check_interval(
@@ -580,7 +580,7 @@ class TruthConfig:
             )
         if self.replay_file is not None:
             if isinstance(self.replay_file, os.PathLike):
-                _set(self, "replay_file", os.fspath(self.replay_file))
+                set_field(self, "replay_file", os.fspath(self.replay_file))
             if not isinstance(self.replay_file, str) or not self.replay_file:
                 raise ConfigError(
                     o, "replay_file", f" must be a file path, got {show_value(self.replay_file)}"
@@ -629,7 +629,7 @@ class TruthConfig:
                     f" = {self.n_targets} differs from the {replay.num_targets} target ids in "
                     f"{self.replay_file!r}",
                 )
-        _set(self, "_replay", replay)
+        set_field(self, "_replay", replay)
 
     @property
     def num_targets(self) -> int:
@@ -655,7 +655,7 @@ class TruthConfig:
         d: dict[str, Any] = {}
         for f in fields(self):
             v = getattr(self, f.name)
-            d[f.name] = [r.to_dict() for r in v] if f.name == "routes" else _plain(v)
+            d[f.name] = [r.to_dict() for r in v] if f.name == "routes" else plain(v)
         if resolved:
             d["n_targets"] = self.num_targets
             if self.kind == "replay":

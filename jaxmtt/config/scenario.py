@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from jaxmtt.config.checks import AGENTS_MAX, ROLLOUTS_MAX, _float, _seq, _set
-from jaxmtt.config.errors import ConfigError, FieldPath, _as_path, show_value
+from jaxmtt.config.checks import AGENTS_MAX, ROLLOUTS_MAX, check_float, check_sequence, set_field
+from jaxmtt.config.errors import ConfigError, FieldPath, as_path, show_value
 from jaxmtt.config.map_truth import MapConfig, TruthConfig
 from jaxmtt.config.sections import (
     COMMS_FAULT_DEFAULTS,
@@ -92,7 +92,7 @@ class Scenario:
         ):
             if not isinstance(getattr(self, key), cls):
                 raise ConfigError("", key, f" must be a {cls.__name__}, got {getattr(self, key)!r}")
-        agents = _seq("", "agents", self.agents, "a list of AgentConfig")
+        agents = check_sequence("", "agents", self.agents, "a list of AgentConfig")
         if not agents:
             raise ConfigError(
                 "", "agents", " is empty: a scenario needs at least one agent ([[agents]] table)"
@@ -102,11 +102,11 @@ class Scenario:
         for i, a in enumerate(agents):
             if not isinstance(a, AgentConfig):
                 raise ConfigError("", ("agents", i), f" must be an AgentConfig, got {a!r}")
-        _set(self, "agents", agents)
-        _set(
+        set_field(self, "agents", agents)
+        set_field(
             self,
             "target_sigma_a",
-            _float("", "target_sigma_a", self.target_sigma_a, lo=0.0, lo_open=True, hi=1e3),
+            check_float("", "target_sigma_a", self.target_sigma_a, lo=0.0, lo_open=True, hi=1e3),
         )
         pl = self.planner
         joint = pl.all_at_once_population_per_dim * 2 * len(agents)
@@ -136,7 +136,7 @@ class Scenario:
                 ]
                 for nm, pt in zip(names, r.points, strict=True):
                     if not m.contains(pt):
-                        path = ("truth", "routes", i, *_as_path(nm))
+                        path = ("truth", "routes", i, *as_path(nm))
                         raise ConfigError("", path, f" = {show_value(pt)} {where}")
         elif self.truth.kind == "replay":
             rep = self.truth.replay_data()

@@ -19,12 +19,12 @@ from jaxmtt.config.checks import (
     ROLLOUTS_MAX,
     SPEED_MAX,
     STEPS_MAX,
-    _float,
-    _seq,
-    _set,
     check_covariance,
+    check_float,
     check_number,
     check_point,
+    check_sequence,
+    set_field,
 )
 from jaxmtt.config.choices import (
     ASSOCIATIONS,
@@ -212,7 +212,9 @@ class TrackerConfig:
                     f"[1, {n}] ({m} of the last {n} scans)",
                 )
         if self.birth_cov is not None:
-            _set(self, "birth_cov", check_covariance(o, "birth_cov", self.birth_cov, 4, limit=1e12))
+            set_field(
+                self, "birth_cov", check_covariance(o, "birth_cov", self.birth_cov, 4, limit=1e12)
+            )
         hi_meas = EXACT_JPDA_MAX if self.association == "exact" else LBP_MEAS_MAX
         check_number(o, "max_meas", self.max_meas, lo=1, hi=hi_meas, integer=True)
 
@@ -257,7 +259,7 @@ class AgentConfig:
 
     def _check(self) -> None:
         o = "agent"
-        _set(self, "start", check_point(o, "start", self.start))
+        set_field(self, "start", check_point(o, "start", self.start))
         if not isinstance(self.sensor, SensorConfig):
             raise ConfigError(o, "sensor", f" must be a SensorConfig, got {self.sensor!r}")
         if self.v0 > self.v_max:
@@ -429,14 +431,14 @@ class ConsensusConfig:
 
     def _check(self) -> None:
         o = "consensus"
-        rows = _seq(o, "dropout", self.dropout, "a list of rows [agent, t_start, t_end]")
+        rows = check_sequence(o, "dropout", self.dropout, "a list of rows [agent, t_start, t_end]")
         if len(rows) > DROPOUTS_MAX:
             raise ConfigError(
                 o, "dropout", f" has {len(rows)} rows: allowed at most {DROPOUTS_MAX}"
             )
         out = []
         for k, row in enumerate(rows):
-            row = _seq(o, ("dropout", k), row, "a row [agent, t_start, t_end]")
+            row = check_sequence(o, ("dropout", k), row, "a row [agent, t_start, t_end]")
             if len(row) != 3:
                 raise ConfigError(
                     o,
@@ -447,8 +449,8 @@ class ConsensusConfig:
             agent = check_number(
                 o, ("dropout", k, 0), row[0], lo=0, hi=AGENTS_MAX - 1, integer=True
             )
-            t0 = _float(o, ("dropout", k, 1), row[1], lo=0.0, hi=TIME_MAX)
-            t1 = _float(o, ("dropout", k, 2), row[2], lo=0.0, hi=TIME_MAX)
+            t0 = check_float(o, ("dropout", k, 1), row[1], lo=0.0, hi=TIME_MAX)
+            t1 = check_float(o, ("dropout", k, 2), row[2], lo=0.0, hi=TIME_MAX)
             if not t0 < t1:
                 raise ConfigError(
                     o,
@@ -457,7 +459,7 @@ class ConsensusConfig:
                     "network for t_start <= t < t_end)",
                 )
             out.append((int(agent), t0, t1))
-        _set(self, "dropout", tuple(out))
+        set_field(self, "dropout", tuple(out))
 
     @property
     def faults(self) -> bool:

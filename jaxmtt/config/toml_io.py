@@ -266,7 +266,7 @@ def _key_spec(f: dataclasses.Field) -> _Spec:
     return _Optional(spec) if rule.optional else spec
 
 
-def _flat_keys(cls: type) -> dict[str, _Spec]:
+def flat_keys(cls: type) -> dict[str, _Spec]:
     return {f.name: _key_spec(f) for f in dataclasses.fields(cls)}
 
 
@@ -286,10 +286,10 @@ _ROUTE = _Table(
     {"start": _POINT, "end": _POINT, "waypoints": _Array(_POINT, "an array of [x, y] points")},
     required=("start", "end"),
 )
-_FOREST = _Table(_flat_keys(ForestConfig), header="[map.forest]")
+_FOREST = _Table(flat_keys(ForestConfig), header="[map.forest]")
 _MAP = _Table(
     {
-        **_flat_keys(MapConfig),
+        **flat_keys(MapConfig),
         "forest": _FOREST,
         "add_rects": _RECTS,
         "add_polygons": _POLYGONS,
@@ -299,7 +299,7 @@ _MAP = _Table(
 )
 _TRUTH = _Table(
     {
-        **_flat_keys(TruthConfig),
+        **flat_keys(TruthConfig),
         "routes": _TableArray(_ROUTE, "[[truth.routes]]"),
         "add_routes": _TableArray(_ROUTE, "[[truth.add_routes]]"),
         "replay_sha256": _STRING,
@@ -321,7 +321,7 @@ _TOP = _Table(
         "agents": _TableArray(_AGENT, "[[agents]]"),
         "add_agents": _TableArray(_AGENT, "[[add_agents]]"),
         "truth": _TRUTH,
-        **{k: _Table(_flat_keys(c), header=f"[{k}]") for k, c in _SECTIONS.items()},
+        **{k: _Table(flat_keys(c), header=f"[{k}]") for k, c in _SECTIONS.items()},
     }
 )
 

@@ -54,7 +54,7 @@ def belief_from_table(table: TrackTable) -> Belief:
 
 def period_model(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """``(F, Q)`` of the target model over one control period ``dt * steps_per_epoch``."""
-    return ncv_matrices(scenario.sim.dt * scenario.sim.steps_per_epoch, scenario.target_sigma_a)
+    return ncv_matrices(scenario.sim.period, scenario.target_sigma_a)
 
 
 def rollout_steps(scenario: Scenario) -> tuple[int, float]:
