@@ -17,12 +17,19 @@ from typing import Any
 _EXPORTS = {
     # configuration and scenarios
     "Scenario": "jaxmtt.config",
-    "TrackerConfig": "jaxmtt.config",
+    "AgentConfig": "jaxmtt.config",
     "SensorConfig": "jaxmtt.config",
+    "MapConfig": "jaxmtt.config",
+    "TruthConfig": "jaxmtt.config",
+    "SimConfig": "jaxmtt.config",
+    "TrackerConfig": "jaxmtt.config",
+    "ConsensusConfig": "jaxmtt.config",
     "PlannerConfig": "jaxmtt.config",
+    "ConfigError": "jaxmtt.config",
     "ScenarioError": "jaxmtt.config",
-    "load_scenario": "jaxmtt.config.toml_io",
-    "builtin": "jaxmtt.config.builtin_scenarios",
+    "load_scenario": "jaxmtt.config",
+    "scenario_from_dict": "jaxmtt.config",
+    "builtin": "jaxmtt.config",
     # experiments
     "run_experiment": "jaxmtt.experiments.run",
     "load_results": "jaxmtt.experiments.results",
