@@ -164,3 +164,46 @@ def test_a_new_section_gets_checks_docs_and_to_dict_from_its_declarations():
         d.gain = 3.0
     with pytest.raises(ValueError, match="setting kind"):
         setting(1, doc="x", kind="complex")
+
+
+def test_kernels_check_python_and_numpy_numbers_and_pass_arrays_through():
+    """``check_field`` (the kernels' check of a raw configuration value): Python and numpy
+    scalars and 0-d arrays (``jaxmtt.numbers.fill`` gives those) are checked by the declaration;
+    arrays (numbers as data, batched, or JAX arrays and tracers) pass through unchecked."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxmtt.config import check_field
+    from jaxmtt.filters import jpda
+
+    tc = config.TrackerConfig
+    for ok in (0.999, np.float32(0.999), np.float64(0.999), np.array(0.999)):
+        assert check_field(tc, "p_g", ok, owner="jpda") == pytest.approx(0.999)
+        assert jpda.gate_threshold(ok) == pytest.approx(-2.0 * np.log1p(-0.999), rel=1e-4)
+    assert check_field(config.ConsensusConfig, "iterations", np.int64(5), owner="c") == 5
+    for bad in (1.0, np.float32(1.5), np.array(0.0), True, "0.5"):
+        with pytest.raises(ConfigError, match=r"^jpda\.p_g"):
+            check_field(tc, "p_g", bad, owner="jpda")
+    batched, traced = np.array([0.9, 2.0]), jnp.asarray(2.0)
+    assert check_field(tc, "p_g", batched, owner="jpda") is batched
+    assert check_field(tc, "p_g", traced, owner="jpda") is traced
+
+
+def test_a_replayed_file_changed_at_the_same_path_is_a_new_truth(tmp_path):
+    """Two configurations of one path compare equal; the truth caches key on the file's hash."""
+    from jaxmtt.experiments.executor import trial_truth
+
+    csv = tmp_path / "truth.csv"
+    base = {
+        "name": "r",
+        "base": "parking",
+        "truth": {"kind": "replay", "replay_file": str(csv)},
+    }
+    csv.write_text("t,target,x,y\n0,1,0,0\n40,1,40,0\n")
+    a = config.scenario_from_dict(base)
+    csv.write_text("t,target,x,y\n0,1,0,10\n40,1,40,10\n")
+    b = config.scenario_from_dict(base)
+    assert a.truth == b.truth and a.config_hash() != b.config_hash()
+    ya = float(trial_truth(a, 0, 0).pos[3, 0, 1])
+    yb = float(trial_truth(b, 0, 0).pos[3, 0, 1])
+    assert (ya, yb) == (0.0, 10.0)

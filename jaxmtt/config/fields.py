@@ -27,6 +27,8 @@ from collections.abc import Callable
 from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
+import numpy as np
+
 from jaxmtt.config.checks import check_bool, check_choice, check_number, plain
 
 __all__ = ["Rule", "check_field", "rules", "section", "setting", "settings_reference"]
@@ -89,8 +91,9 @@ class Rule:
         if self.kind in ("float", "int"):
             left = "(" if self.lo_open or self.lo is None else "["
             right = ")" if self.hi_open or self.hi is None else "]"
-            lo = "-inf" if self.lo is None else _num(self.lo)
-            hi = "inf" if self.hi is None else _num(self.hi)
+            integer = self.kind == "int"
+            lo = "-inf" if self.lo is None else _num(self.lo, integer)
+            hi = "inf" if self.hi is None else _num(self.hi, integer)
             what = "integer in " if self.kind == "int" else "in "
             return f"{what}{left}{lo}, {hi}{right}"
         return ""
@@ -103,8 +106,13 @@ class Rule:
         )
 
 
-def _num(x: float) -> str:
-    """A bound as docs write it: ``0``, ``1000``, ``1e6``, ``2147483647``, ``0.999``."""
+def _num(x: float, integer: bool = False) -> str:
+    """A bound as docs write it: ``0``, ``1000``, ``1e6``, ``2147483647``, ``0.999``.
+
+    An integer field's bound is written in full (``100000``: TOML reads ``1e5`` as a float).
+    """
+    if integer:
+        return str(int(x))
     if float(x).is_integer():
         k = int(x)
         exp = len(str(abs(k))) - 1
@@ -241,8 +249,12 @@ def check_field(cls: type, name: str, value: Any, *, owner: str) -> Any:
     Raises:
         ConfigError: The value is outside the declared range or choices.
     """
-    if hasattr(value, "aval") or getattr(value, "ndim", 0) > 0:
+    if hasattr(value, "aval"):  # a JAX array or a tracer
         return value
+    if isinstance(value, np.ndarray | np.generic):
+        if value.ndim > 0:  # numbers as data, batched
+            return value
+        value = value.item()  # a numpy scalar or a 0-d array (jaxmtt.numbers.fill): a number
     return rules(cls)[name].check(owner, name, value)
 
 

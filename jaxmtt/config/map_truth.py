@@ -539,7 +539,8 @@ class TruthConfig:
     )
     bend: float = setting(
         0.35,
-        doc='Standard deviation of the heading offset per flight (rad) (``"levy"`` only).',
+        doc='Standard deviation of the heading offset per flight (rad) (``"route"`` only: free '
+        "Levy flights have uniform headings).",
         lo=0.0,
         hi=100.0,
     )

@@ -390,7 +390,9 @@ def consensus(
     Args:
         tables: Fleet track tables stacked on a leading agent axis (``mean f[n, T, 4]``, ...).
         adj: Boolean symmetric adjacency, shape ``[n, n]`` (diagonal ignored).
-        iterations: Number of consensus iterations ``L >= 0`` (static).
+        iterations: Number of consensus iterations ``L``, in [0, 1000] (static). This and
+            ``weights``, ``max_tracks_per_message``, ``max_neighbours`` are checked with the
+            declarations of ``consensus.<name>`` (:class:`jaxmtt.config.ConsensusConfig`).
         weights: ``"paper"`` (``1 / (1 + d(i))``) or ``"metropolis"``; see
             :func:`jaxmtt.consensus.graph.consensus_weights`.
         gate: Chi-square gate on the position Mahalanobis distance for track-to-track
@@ -399,9 +401,10 @@ def consensus(
         tentative_blocks_adoption: See the adoption rule above (static).
         links: Optional ``[L, n, n]`` masks of the links that work in each iteration
             (:func:`jaxmtt.consensus.graph.link_losses`); ``None``: every link of ``adj``.
-        max_tracks_per_message: At most this many tracks per message (static, ``>= 0``;
+        max_tracks_per_message: At most this many tracks per message (static, in [0, 256];
             ``0`` = unlimited).
-        max_neighbours: At most this many links per agent (static, ``>= 0``; ``0`` = no cap).
+        max_neighbours: At most this many links per agent (static, in [0, 1024]; ``0`` = no
+            cap).
 
     Returns:
         The fleet tables after ``L`` iterations, same shapes and dtypes.

@@ -47,15 +47,16 @@ def proximity_graph(
 
     Args:
         positions: Agent positions ``p_i``, shape ``[n, 2]``.
-        comm_range: Communication range ``d_c >= 0`` (a Python number is validated; an array is
-            accepted as is so that the range may be traced).
+        comm_range: Communication range ``d_c`` in [0, 1e9] (a Python number is checked as
+            ``consensus.comm_range``; an array is accepted as is so that the range may be
+            traced).
         active: Optional mask of agents that take part; inactive agents have no edges.
 
     Returns:
         Boolean adjacency ``A``, shape ``[n, n]``, symmetric with a ``False`` diagonal.
 
     Raises:
-        ValueError: If ``comm_range`` is a number that is negative or not finite.
+        ConfigError: If ``comm_range`` is a number outside [0, 1e9] (a ``ValueError``).
     """
     if isinstance(comm_range, numbers.Real):  # consensus.comm_range's declared check
         check_field(ConsensusConfig, "comm_range", comm_range, owner="consensus")

@@ -167,11 +167,14 @@ def scenario_numbers(scenario: Scenario) -> tuple[Scenario, tuple]:
 
 
 @functools.lru_cache(maxsize=32)
-def _truth_program(truth_cfg: Any, map_cfg: Any, n_steps: int, dt: float) -> Callable:
+def _truth_program(
+    truth_cfg: Any, map_cfg: Any, n_steps: int, dt: float, replay_sha256: str | None
+) -> Callable:
     """The compiled ``key -> Truth`` of a truth configuration (stored like a trial program).
 
-    A replayed truth reads its file while tracing, and the file's contents are not in a key:
-    it is only jitted (JAX's own cache still applies).
+    A replayed truth is the rows its configuration read (a constant of the program), whose
+    SHA-256 is an argument so that two files at the same path are two programs (a
+    ``TruthConfig`` compares by its path); it is only jitted, not stored.
     """
     import jax
 
@@ -196,22 +199,28 @@ def trial_truth(scenario: Scenario, seed: int, trial: int):
     if not tc.per_trial:  # the same targets in every trial: computed once per process
         import jax
 
-        truth = _shared_truth(tc, scenario.map, sim.n_steps, sim.dt)
+        truth = _shared_truth(tc, scenario.map, sim.n_steps, sim.dt, _replay_sha(tc))
         if any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(truth)):
             _shared_truth.cache_clear()  # called inside a trace: keep no tracer
         return truth
     return _truth_of(tc, scenario.map, sim.n_steps, sim.dt, seed, trial)
 
 
+def _replay_sha(tc) -> str | None:
+    """The replayed file's SHA-256, a cache key (a ``TruthConfig`` compares by its path)."""
+    return tc.replay_data().sha256 if tc.kind == "replay" else None
+
+
 def _truth_of(tc, map_cfg, n_steps: int, dt: float, seed: int, trial: int):
     from jaxmtt.world.truth import trial_truth_key
 
     key = trial_truth_key(seed, trial, tc.truth_seed, tc.per_trial)
-    return _truth_program(tc, map_cfg, n_steps, dt)(key)
+    return _truth_program(tc, map_cfg, n_steps, dt, _replay_sha(tc))(key)
 
 
 @functools.lru_cache(maxsize=8)
-def _shared_truth(tc, map_cfg, n_steps: int, dt: float):
+def _shared_truth(tc, map_cfg, n_steps: int, dt: float, replay_sha256: str | None):
+    del replay_sha256  # in the cache key only
     return _truth_of(tc, map_cfg, n_steps, dt, 0, 0)
 
 

@@ -248,8 +248,8 @@ def association_log_weights(
         track_valid: Occupied track slots, shape ``[T]``.
         p_d: Detection probability :math:`P_D \in (0, 1]` (static).
         p_g: Gate probability :math:`P_G \in (0, 1)` (static).
-        clutter_density: Clutter spatial density :math:`\lambda > 0` per unit measurement
-            volume (static).
+        clutter_density: Clutter spatial density :math:`\lambda` per unit measurement
+            volume, in [1e-12, 1e3] (``tracker.clutter_density``'s declared range; static).
 
     Returns:
         ``log_w`` of shape ``[T, M + 1]``; column 0 is the missed-detection hypothesis.
@@ -475,7 +475,7 @@ def association_probabilities(
         track_valid: Occupied track slots, shape ``[T]``.
         p_d: Detection probability in (0, 1] (static).
         p_g: Gate probability in (0, 1) (static).
-        clutter_density: Clutter spatial density > 0 (static).
+        clutter_density: Clutter spatial density in [1e-12, 1e3] (static).
         method: ``'exact'`` or ``'lbp'`` (static).
         lbp_iterations: Number of LBP sweeps when ``method='lbp'`` (static).
 
