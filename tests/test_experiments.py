@@ -439,14 +439,12 @@ def test_program_key_follows_the_shape_not_the_numbers():
     assert key(split(longer)[0], "base", 1) != base  # a size
     assert key(split(sc)[0], "greedy", 1) != base
     assert key(split(sc)[0], "base", 2) != base
-    names = {
-        p.relative_to(program_cache.Path(program_cache.__file__).parents[1]).as_posix()
-        for p in program_cache._program_sources(
-            program_cache.Path(program_cache.__file__).parents[1]
-        )
-    }
+    root = program_cache.Path(program_cache.__file__).parents[1]
+    names = {p.relative_to(root).as_posix() for p in program_cache._program_sources(root)}
     assert "consensus/fusion.py" in names and "experiments/executor.py" in names
-    assert "cli.py" not in names and "experiments/report.py" not in names
+    assert "experiments/report.py" not in names and "__main__.py" not in names
+    assert (root / "cli" / "run.py").is_file()  # every command line module is left out
+    assert not {n for n in names if n.startswith(("cli/", "plots/"))}
 
 
 _NO_TRACING_RUN = """

@@ -37,7 +37,7 @@ def test_the_notebook_is_the_extending_page():
 
 
 def test_help_lists_the_builtin_policies():
-    from jaxmtt.cli_help import POLICY_NAMES_HELP
+    from jaxmtt.cli.common import POLICY_NAMES_HELP
 
     assert POLICY_NAMES_HELP == policies.POLICY_NAMES
 

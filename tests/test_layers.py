@@ -17,7 +17,6 @@ ROOT = Path(jaxmtt.__file__).resolve().parent
 LAYER = {
     "types": 0,
     "utils": 0,
-    "cli_help": 0,
     "config": 1,
     "numbers": 1,
     "models": 1,

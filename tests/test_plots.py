@@ -275,7 +275,7 @@ def test_plot_help_documents_every_option(capsys):
 
 def test_plot_cli_module_imports_neither_matplotlib_nor_jax():
     code = (
-        "import sys, jaxmtt.plots.cli, jaxmtt.plots; "
+        "import sys, jaxmtt.cli.plot, jaxmtt.plots.directory, jaxmtt.plots; "
         "bad = [m for m in ('matplotlib', 'jax') if m in sys.modules]; "
         "sys.exit(f'imported {bad}' if bad else 0)"
     )

@@ -55,11 +55,15 @@ _JAX_SETTINGS = (
 
 
 def _program_sources(root: Path) -> list[Path]:
-    """The package's modules that can shape a trial program (not the CLI, reports or plots)."""
+    """The package's modules that can shape a trial program (not the CLI, reports or plots).
+
+    Left out: ``__main__.py``, the command line (every module of ``cli/``), the plots
+    (``plots/``) and the experiment bookkeeping (``experiments/`` other than ``executor.py``).
+    """
     out = []
     for path in sorted(root.rglob("*.py")):
         rel = path.relative_to(root).as_posix()
-        if rel in ("__main__.py", "cli.py", "cli_help.py") or rel.startswith("plots/"):
+        if rel == "__main__.py" or rel.startswith(("cli/", "plots/")):
             continue
         if rel.startswith("experiments/") and rel != "experiments/executor.py":
             continue
@@ -71,8 +75,9 @@ def _program_sources(root: Path) -> list[Path]:
 def source_fingerprint() -> str:
     """SHA-256 (hex) of the sources of every module that can shape a trial program.
 
-    Every module of the package except the command line, the experiment bookkeeping
-    (``experiments/`` other than ``executor.py``) and the plots.
+    Every module of the package except the command line (``__main__.py``, ``cli/``), the
+    experiment bookkeeping (``experiments/`` other than ``executor.py``) and the plots
+    (:func:`_program_sources`).
     """
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()

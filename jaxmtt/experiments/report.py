@@ -1,4 +1,4 @@
-"""``jaxmtt report DIR``: the summary table of an experiment, printed and written to report.md.
+"""The summary table of an experiment (``jaxmtt report DIR``, options in :mod:`jaxmtt.cli.report`).
 
 Per policy: trials; mean fleet OSPA over all epochs and over a window (``--window``; by default
 the scenario's own hand-off window, t = 15..35 s for the paper's scenarios, none otherwise),
@@ -16,17 +16,14 @@ devices.
 
 from __future__ import annotations
 
-import argparse
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from jaxmtt.cli_help import HelpFormatter, examples
-from jaxmtt.experiments.results import Results, load_results, read_npz, read_timings
+from jaxmtt.experiments.results import Results, read_npz, read_timings
 from jaxmtt.experiments.stats import mean_ci95
-from jaxmtt.experiments.storage import write_bytes
 from jaxmtt.types import CONFIRMED
 
 #: The paper's hand-off window (s), where greedy is said to degrade.
@@ -329,64 +326,6 @@ def _execution(ex: dict[str, Any]) -> str:
     if ex.get("shard"):
         parts.append(f"shard {ex['shard']}")
     return ", ".join(parts)
-
-
-def report_command(args: argparse.Namespace) -> int:
-    """Handler of ``jaxmtt report``."""
-    from jaxmtt.experiments.sweep import read_sweep
-
-    window = "default" if args.window is None else parse_window(args.window)
-    doc = read_sweep(args.dir)
-    if doc is not None:
-        if window == "default":  # the points share the scenario's name
-            first = doc["points"][0]["dir"]
-            window = default_window(load_results(Path(args.dir) / first).scenario)
-        text = sweep_markdown(args.dir, doc, window)
-        out = Path(args.out) if args.out else Path(args.dir) / "report.md"
-        write_bytes(out, text.encode())
-        print(text, end="")
-        print(f"\nwrote {out}")
-        return 0
-    results = load_results(args.dir)
-    if not results.policies:
-        raise ValueError(f"{args.dir}: no finished trials to report")
-    text = report_markdown(results, window)
-    out = Path(args.out) if args.out else results.root / "report.md"
-    write_bytes(out, text.encode())
-    print(text, end="")
-    print(f"\nwrote {out}")
-    return 0
-
-
-def add_report_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``jaxmtt report``."""
-    p = subparsers.add_parser(
-        "report",
-        help="print the summary table of a results directory and write DIR/report.md",
-        description="Summarise a results directory (from `jaxmtt run --out DIR` or `jaxmtt "
-        "merge`): per policy the mean fleet OSPA over all epochs and over a window (--window; "
-        "the paper's scenarios: their hand-off window t = 15..35 s) with 95% "
-        "confidence intervals, time per trial, per epoch and per decision, compile time, trials; "
-        "GOSPA with its localisation / missed / false parts beside OSPA, label switches and "
-        "fragmentations per trial (docs/metrics.md); then the total wall time, the machine and "
-        "the JAX devices. Printed as Markdown and written to DIR/report.md.",
-        formatter_class=HelpFormatter,
-        epilog=examples(
-            "jaxmtt report runs/paper                   # prints, and writes runs/paper/report.md",
-            "jaxmtt report runs/paper --out paper.md",
-        ),
-    )
-    p.add_argument("dir", metavar="DIR", help="results directory")
-    p.add_argument("--out", default=None, help="where to write the report (default: DIR/report.md)")
-    p.add_argument(
-        "--window",
-        default=None,
-        metavar="T0,T1",
-        help="OSPA window in seconds, or none (default: the scenario's own hand-off window: "
-        "15,35 for parking and parking-authors, clipped to the trial; none for other scenarios). "
-        "On a sweep's directory (jaxmtt run --sweep) the report is one row per point and policy",
-    )
-    p.set_defaults(handler=report_command)
 
 
 def sweep_rows(

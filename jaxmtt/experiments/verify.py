@@ -1,4 +1,4 @@
-"""``jaxmtt verify DIR``: check every trial file of a results directory against its manifest.
+"""Check every trial file of a results directory against its manifest (``jaxmtt verify DIR``).
 
 Each trial file must be a regular file whose size and SHA-256 are recorded in
 ``DIR/manifest.jsonl`` (see :mod:`jaxmtt.experiments.manifest`). With ``--record``, trial files
@@ -11,11 +11,9 @@ Files that the manifest records with other bytes are never re-recorded: they are
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
-from jaxmtt.cli_help import HelpFormatter, examples
-from jaxmtt.experiments.manifest import MANIFEST_NAME, Manifest, rel_name
+from jaxmtt.experiments.manifest import Manifest, rel_name
 from jaxmtt.experiments.results import (
     check_trial_file,
     load_results,
@@ -78,39 +76,3 @@ def verify_directory(root: str | Path, *, record: bool = False) -> tuple[int, li
     if problems:
         raise verification_error(root, problems)
     return ok, recorded
-
-
-def verify_command(args: argparse.Namespace) -> int:
-    """Handler of ``jaxmtt verify``."""
-    ok, recorded = verify_directory(args.dir, record=args.record)
-    for line in recorded:
-        print(line)
-    print(f"{args.dir}: {ok} trial file{'s' if ok != 1 else ''} match {MANIFEST_NAME}")
-    return 0
-
-
-def add_verify_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``jaxmtt verify``."""
-    p = subparsers.add_parser(
-        "verify",
-        help="check every trial file of a results directory against its manifest",
-        description="Check that every trial file of a results directory (from `jaxmtt run` or "
-        "`jaxmtt merge`) is a regular file whose size and SHA-256 are recorded in "
-        f"DIR/{MANIFEST_NAME}. Every file that differs is named, with exit status 2; rerunning "
-        "`jaxmtt run` with the same settings into DIR recomputes them. `report`, `plot` and "
-        "`merge` run the same check first.",
-        formatter_class=HelpFormatter,
-        epilog=examples(
-            "jaxmtt verify runs/paper",
-            "jaxmtt verify --record runs/old           # adopt files an older jaxmtt wrote",
-        ),
-    )
-    p.add_argument("dir", metavar="DIR", help="results directory")
-    p.add_argument(
-        "--record",
-        action="store_true",
-        help="also record trial files missing from the manifest (e.g. written by an older "
-        "jaxmtt) once every array decodes and has the configuration's names, shapes and dtypes "
-        "(this traces, but does not compile, each policy's trial function)",
-    )
-    p.set_defaults(handler=verify_command)

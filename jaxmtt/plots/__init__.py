@@ -1,7 +1,7 @@
 """Figures of the paper (scenario, one trial, OSPA over time), a trial GIF, and ``jaxmtt plot``.
 
 The figure functions live in :mod:`jaxmtt.plots.figures` and are re-exported here lazily, so that
-importing :mod:`jaxmtt.plots` (or :mod:`jaxmtt.plots.cli`) does not import matplotlib.
+importing :mod:`jaxmtt.plots` (or :mod:`jaxmtt.plots.directory`) does not import matplotlib.
 """
 
 from __future__ import annotations

@@ -1,18 +1,4 @@
-"""Command line: ``jaxmtt <command> ...`` (also ``python -m jaxmtt`` / ``python -m jaxmtt.cli``).
-
-Commands register themselves: each ``add_*_parser(subparsers)`` function in :data:`COMMANDS`
-adds one sub-command and sets its handler with ``set_defaults(handler=...)``; a handler takes the
-parsed ``argparse.Namespace`` and returns the exit status. To add a command (``run``, ``report``,
-``plot``, ``merge``), write its ``add_<name>_parser`` and append it to :data:`COMMANDS`. Import
-heavy modules (JAX, matplotlib) inside the handler, never at the top of this module: ``jaxmtt
-scenario ...`` must start fast and does not import JAX.
-
-Exit status: 0 on success; 2 on a usage error, an invalid scenario or results that fail their
-checks (the message is printed as ``error: <message>`` on stderr, without a traceback); 3 when
-``jaxmtt run --max-hours`` stopped a run (finished trials saved); 130 on Ctrl-C or SIGTERM.
-Warnings (e.g. a scenario setting that its ``kind`` ignores, a damaged trial file that ``run``
-recomputes) are printed as ``warning: <message>`` on stderr.
-"""
+"""``jaxmtt scenario {check, list, show}``: validate, list and print scenarios (no JAX)."""
 
 from __future__ import annotations
 
@@ -20,26 +6,10 @@ import argparse
 import os
 import sys
 import warnings
-from collections.abc import Callable, Sequence
 
-import jaxmtt
-from jaxmtt.cli_help import HelpFormatter, examples
+from jaxmtt.cli.common import EXIT_INVALID, HelpFormatter, examples
 from jaxmtt.config import ScenarioError, ScenarioWarning
-from jaxmtt.experiments.export import add_export_parser
-from jaxmtt.experiments.merge import add_merge_parser
-from jaxmtt.experiments.report import add_report_parser
-from jaxmtt.experiments.run import add_run_parser
 from jaxmtt.experiments.storage import dumps_json
-from jaxmtt.experiments.verify import add_verify_parser
-from jaxmtt.plots.cli import add_plot_parser
-
-#: Exit status of a usage error or an invalid scenario.
-EXIT_INVALID = 2
-
-
-# ---------------------------------------------------------------------------------------------
-# jaxmtt scenario {check, list, show}
-# ---------------------------------------------------------------------------------------------
 
 
 def _scenario_check(args: argparse.Namespace) -> int:
@@ -180,92 +150,3 @@ def add_scenario_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     s.add_argument("name", metavar="NAME", help="a built-in scenario name, or a scenario TOML file")
     s.set_defaults(handler=_scenario_show)
-
-
-#: Sub-command registrars, in the order ``jaxmtt --help`` lists them. Later commands (run, report,
-#: plot, merge) append their ``add_<name>_parser`` here.
-COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
-    add_scenario_parser,
-    add_run_parser,
-    add_merge_parser,
-    add_report_parser,
-    add_plot_parser,
-    add_export_parser,
-    add_verify_parser,
-]
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The ``jaxmtt`` argument parser with every registered command."""
-    parser = argparse.ArgumentParser(
-        prog="jaxmtt",
-        description="Multi-agent sensor planning for multi-target tracking (consensus JPDA + "
-        "multiagent rollout, Li, Krakow & Gopalswamy 2021) in JAX.",
-        formatter_class=HelpFormatter,
-        epilog=examples(
-            "jaxmtt run --policy base,greedy --trials 2 --epochs 10 --out runs/quick",
-            "jaxmtt report runs/quick",
-            "jaxmtt plot runs/quick",
-            "jaxmtt <command> --help                     # options and examples of a command",
-        ),
-    )
-    parser.add_argument(
-        "--version",
-        action="version",
-        version=f"jaxmtt {jaxmtt.__version__}",
-        help="print the version",
-    )
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for register in COMMANDS:
-        register(subparsers)
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit status.
-
-    Args:
-        argv: Arguments without the program name (default: ``sys.argv[1:]``).
-    """
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help, --version or a usage error (argparse printed it)
-        return exc.code if isinstance(exc.code, int) else EXIT_INVALID
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("always", ScenarioWarning)
-            warnings.showwarning = _warning_printer(warnings.showwarning)
-            return int(args.handler(args))
-    except BrokenPipeError:  # e.g. `jaxmtt scenario show parking | head`: stop quietly
-        import os
-
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        return 0
-    except (ScenarioError, ValueError) as exc:  # bad input: a message, no traceback
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_INVALID
-    except OSError as exc:  # e.g. --out is a file, a directory is not writable
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_INVALID
-
-
-def _warning_printer(fallback: Callable) -> Callable:
-    """A ``warnings.showwarning`` printing a :class:`ScenarioWarning` as one stderr line.
-
-    The line reads ``warning: <message>``; other warnings go to ``fallback``.
-    """
-
-    def show(message, category, filename, lineno, file=None, line=None) -> None:
-        if not issubclass(category, ScenarioWarning):
-            fallback(message, category, filename, lineno, file, line)
-            return
-        sys.stderr.write(f"warning: {message}\n")
-        sys.stderr.flush()
-
-    return show
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,10 +1,11 @@
-"""``jaxmtt plot DIR``: the paper's figures and a trial GIF from a results directory.
+"""The paper's figures and a trial GIF from a results directory: what ``jaxmtt plot DIR`` writes.
 
+:func:`write_figures` does the work (its options on the command line: :mod:`jaxmtt.cli.plot`).
 This module imports neither matplotlib nor JAX at import time (``jaxmtt --help`` stays fast);
-the handler imports :mod:`jaxmtt.plots.figures`, which draws on
+:func:`write_figures` imports :mod:`jaxmtt.plots.figures`, which draws on
 :class:`matplotlib.figure.Figure` objects with the Agg canvas (no display, no pyplot state).
 
-Files written to ``--out`` (default ``DIR/figures``), one per format for the figures:
+Files written to ``out`` (default ``DIR/figures``), one per format for the figures:
 
 * ``scenario.<fmt>``: the map, vegetation (with a forest: the chosen trial's circles), initial
   FoVs and the chosen trial's truth (fig. 1);
@@ -13,18 +14,20 @@ Files written to ``--out`` (default ``DIR/figures``), one per format for the fig
 * ``ospa.<fmt>``: fleet OSPA over time of every policy in DIR (fig. 3);
 * ``metrics.<fmt>``: OSPA beside GOSPA and its missed / false parts, every policy;
 * ``ospa_uavs_<policy>.<fmt>``: the chosen policy's OSPA of each UAV's picture;
-* ``trial_<policy>_<trial>.gif``: the chosen trial, one frame per epoch (unless ``--no-gif``).
+* ``trial_<policy>_<trial>.gif``: the chosen trial, one frame per epoch (unless ``gif=False``,
+  ``--no-gif``).
+
+A sweep's directory (``jaxmtt run --sweep``) gets ``sweep.<fmt>`` instead: OSPA against the
+swept values.
 """
 
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-
-from jaxmtt.cli_help import HelpFormatter, examples
 
 #: Policies tried, in order, when ``--policy`` is not given (the best planner first).
 DEFAULT_POLICY_ORDER = ("agent-by-agent", "all-at-once", "greedy", "base")
@@ -105,28 +108,56 @@ def choose_trial(results, policy: str | None, trial: int | None) -> tuple[str, i
     return policy, trial
 
 
-def plot_command(args: argparse.Namespace) -> int:
-    """Handler of ``jaxmtt plot``: validate, draw, write and list the files."""
+def write_figures(
+    root: str | Path,
+    *,
+    out: str | Path | None = None,
+    policy: str | None = None,
+    trial: int | None = None,
+    formats: Sequence[str] = ("png", "pdf"),
+    dpi: int = 150,
+    gif: bool = True,
+) -> None:
+    """Validate, draw and write the figures of a results directory, printing each path written.
+
+    Paths go to stdout as soon as each file is written; the GIF's progress and the time taken
+    go to stderr.
+
+    Args:
+        root: The results directory (``jaxmtt run --out DIR``), or a sweep's directory (then
+            only ``sweep.<fmt>`` is drawn).
+        out: Folder for the files (default: ``root/figures``; created if missing).
+        policy: Policy drawn in the trial figure and the GIF (:func:`choose_trial`).
+        trial: Index of that trial (:func:`choose_trial`).
+        formats: Figure formats out of :data:`FORMAT_CHOICES` (:func:`parse_formats` reads
+            ``--formats``).
+        dpi: Resolution of PNG figures, in :data:`DPI_RANGE` (the GIF uses :data:`GIF_DPI`).
+        gif: Whether to write the animated GIF of the trial (the slowest part).
+
+    Raises:
+        ValueError: A ``dpi`` or ``trial`` out of range, a directory without results, an
+            unknown policy or a missing trial (the message names the option).
+    """
     from jaxmtt.experiments.results import load_results
 
-    formats = parse_formats(args.formats)
     lo, hi = DPI_RANGE
-    if not lo <= args.dpi <= hi:
-        raise ValueError(f"--dpi {args.dpi}: allowed [{lo}, {hi}]")
-    if args.trial is not None and args.trial < 0:
-        raise ValueError(f"--trial {args.trial}: must be a trial index >= 0")
-    root = Path(args.dir)
+    if not lo <= dpi <= hi:
+        raise ValueError(f"--dpi {dpi}: allowed [{lo}, {hi}]")
+    if trial is not None and trial < 0:
+        raise ValueError(f"--trial {trial}: must be a trial index >= 0")
+    root = Path(root)
     from jaxmtt.experiments.sweep import read_sweep
 
     doc = read_sweep(root)
+    out = Path(out) if out else root / "figures"
     if doc is not None:
-        return _plot_sweep(root, doc, args, formats)
+        _plot_sweep(root, doc, out, formats, dpi)
+        return
     try:
         results = load_results(root)
     except ValueError as exc:
         raise ValueError(f"DIR: {exc}") from None
-    policy, trial = choose_trial(results, args.policy, args.trial)
-    out = Path(args.out) if args.out else root / "figures"
+    policy, trial = choose_trial(results, policy, trial)
 
     from jaxmtt.plots import figures
 
@@ -142,24 +173,24 @@ def plot_command(args: argparse.Namespace) -> int:
     fig = figures.scenario_figure(
         scenario, arrays["truth_pos"], arrays["truth_exists"], map_circles=arrays.get("map_circles")
     )
-    done(figures.save_figure(fig, out / "scenario", formats, dpi=args.dpi))
+    done(figures.save_figure(fig, out / "scenario", formats, dpi=dpi))
 
     title = f"{policy}, trial {trial}: final fleet OSPA {float(arrays['ospa_fleet'][-1]):.1f} m"
     fig = figures.trial_figure(scenario, arrays, title=title)
-    done(figures.save_figure(fig, out / name, formats, dpi=args.dpi))
+    done(figures.save_figure(fig, out / name, formats, dpi=dpi))
 
     handoff = (15.0, 35.0) if scenario.name.startswith(("parking", "forest")) else None
     fig = figures.ospa_figure(results, handoff=handoff)
-    done(figures.save_figure(fig, out / "ospa", formats, dpi=args.dpi))
+    done(figures.save_figure(fig, out / "ospa", formats, dpi=dpi))
 
     from jaxmtt.plots import metrics_figures
 
     fig = metrics_figures.metrics_figure(results, handoff=handoff)
-    done(figures.save_figure(fig, out / "metrics", formats, dpi=args.dpi))
+    done(figures.save_figure(fig, out / "metrics", formats, dpi=dpi))
     fig = metrics_figures.agent_ospa_figure(results, policy, handoff=handoff)
-    done(figures.save_figure(fig, out / f"ospa_uavs_{file_stem(policy)}", formats, dpi=args.dpi))
+    done(figures.save_figure(fig, out / f"ospa_uavs_{file_stem(policy)}", formats, dpi=dpi))
 
-    if not args.no_gif:
+    if gif:
         frames = scenario.sim.epochs
         print(
             f"writing the GIF: {frames} frames at {GIF_DPI} dpi (the slowest part; --no-gif "
@@ -179,80 +210,16 @@ def plot_command(args: argparse.Namespace) -> int:
         done([gif])
         print(f"GIF written in {time.perf_counter() - t1:.1f} s", file=sys.stderr)
     print(f"figures written in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-    return 0
 
 
-def _plot_sweep(root: Path, doc: dict, args: argparse.Namespace, formats: list[str]) -> int:
-    """``jaxmtt plot`` on a sweep's directory: ``sweep.<fmt>``, OSPA against the swept values."""
+def _plot_sweep(root: Path, doc: dict, out: Path, formats: Sequence[str], dpi: int) -> None:
+    """A sweep's directory: ``out/sweep.<fmt>``, OSPA against the swept values."""
     from jaxmtt.experiments.report import sweep_rows
     from jaxmtt.plots import figures
     from jaxmtt.plots.sweep import sweep_figure
 
     keys = [a["key"] for a in doc["axes"]]
     fig = sweep_figure(sweep_rows(root, doc, None), keys)
-    out = Path(args.out) if args.out else root / "figures"
-    for path in figures.save_figure(fig, out / "sweep", formats, dpi=args.dpi):
+    for path in figures.save_figure(fig, out / "sweep", formats, dpi=dpi):
         print(path)
     print(f"(per point: jaxmtt plot {root}/<point>)")
-    return 0
-
-
-def add_plot_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``jaxmtt plot DIR``."""
-    p = subparsers.add_parser(
-        "plot",
-        help="draw the paper's figures and a trial GIF from a results directory",
-        description="Draw the figures of a results directory written by `jaxmtt run --out DIR`: "
-        "the scenario (paper fig. 1), one trial's UAV paths, FoVs and tracks (fig. 2), the fleet "
-        "OSPA over time of every policy with 95% confidence bands (fig. 3), OSPA beside GOSPA "
-        "and its missed / false parts (metrics), the chosen policy's OSPA per UAV "
-        "(ospa_uavs_<policy>), and an animated GIF of the trial (one frame per epoch). For the "
-        "parking-lot and forest scenarios (the same routes) the OSPA figures shade the paper's "
-        "target hand-off window, t = 15-35 s. The paths written are printed.",
-        formatter_class=HelpFormatter,
-        epilog=examples(
-            "jaxmtt plot runs/paper                      # every figure, DIR/figures",
-            "jaxmtt plot runs/paper --policy base --trial 3 --formats png --no-gif",
-            "jaxmtt plot runs/paper --out figs --formats svg --dpi 300",
-        ),
-    )
-    p.add_argument("dir", metavar="DIR", help="results directory (from `jaxmtt run --out DIR`)")
-    p.add_argument(
-        "--out",
-        metavar="FIGDIR",
-        default=None,
-        help="folder for the figures (default: DIR/figures; created if missing)",
-    )
-    p.add_argument(
-        "--policy",
-        default=None,
-        help="policy whose trial is drawn in the trial figure and the GIF (default: the first "
-        f"present of {', '.join(DEFAULT_POLICY_ORDER)})",
-    )
-    p.add_argument(
-        "--trial",
-        type=int,
-        default=None,
-        metavar="K",
-        help="index of that trial (default: 0, or the lowest finished trial)",
-    )
-    p.add_argument(
-        "--formats",
-        default="png,pdf",
-        help=f"comma-separated figure formats out of {', '.join(FORMAT_CHOICES)} "
-        "(default: png,pdf)",
-    )
-    p.add_argument(
-        "--no-gif",
-        action="store_true",
-        help="do not write the animated GIF of the trial (the slowest part: about 16 s for 40 "
-        "epochs on a 2-core CPU)",
-    )
-    p.add_argument(
-        "--dpi",
-        type=int,
-        default=150,
-        help=f"resolution of PNG figures, in [{DPI_RANGE[0]}, {DPI_RANGE[1]}] (default: 150; "
-        f"the GIF uses {GIF_DPI})",
-    )
-    p.set_defaults(handler=plot_command)

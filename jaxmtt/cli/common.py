@@ -1,4 +1,4 @@
-"""Help text of the command line: a formatter that keeps the examples of an epilog as written.
+"""What the command modules share: the help formatter and the exit statuses.
 
 Every sub-command passes ``formatter_class=HelpFormatter, epilog=examples(...)``: the description
 is wrapped to the terminal as usual, the examples keep one command per line.
@@ -7,6 +7,12 @@ is wrapped to the terminal as usual, the examples keep one command per line.
 from __future__ import annotations
 
 import argparse
+
+#: Exit status of a usage error, an invalid scenario or results that fail their checks.
+EXIT_INVALID = 2
+
+#: Exit status of a run stopped by ``jaxmtt run --max-hours`` (finished trials are saved).
+EXIT_TIME_LIMIT = 3
 
 
 class HelpFormatter(argparse.HelpFormatter):
