@@ -31,16 +31,14 @@ def report_command(args: argparse.Namespace) -> int:
             first = doc["points"][0]["dir"]
             window = default_window(load_results(Path(args.dir) / first).scenario)
         text = sweep_markdown(args.dir, doc, window)
-        out = Path(args.out) if args.out else Path(args.dir) / "report.md"
-        write_bytes(out, text.encode())
-        print(text, end="")
-        print(f"\nwrote {out}")
-        return 0
-    results = load_results(args.dir)
-    if not results.policies:
-        raise ValueError(f"{args.dir}: no finished trials to report")
-    text = report_markdown(results, window)
-    out = Path(args.out) if args.out else results.root / "report.md"
+        default_out = Path(args.dir) / "report.md"
+    else:
+        results = load_results(args.dir)
+        if not results.policies:
+            raise ValueError(f"{args.dir}: no finished trials to report")
+        text = report_markdown(results, window)
+        default_out = results.root / "report.md"
+    out = Path(args.out) if args.out else default_out
     write_bytes(out, text.encode())
     print(text, end="")
     print(f"\nwrote {out}")
