@@ -116,7 +116,7 @@ def _fmt_pct(mean: float, half: float) -> str:
 
 def window_mask(scenario, window: tuple[float, float]) -> np.ndarray:
     """Which epochs end inside ``window`` (s), as a boolean ``[E]`` array."""
-    period = scenario.sim.dt * scenario.sim.steps_per_epoch
+    period = scenario.sim.period
     times = period * (np.arange(scenario.sim.epochs) + 1)
     return (times >= window[0] - 1e-9) & (times <= window[1] + 1e-9)
 
@@ -213,7 +213,7 @@ def report_markdown(results: Results, window: tuple[float, float] | None | str =
         "",
         f"Scenario `{sc.name}` (config hash `{results.config_hash}`), seed {results.seed}, "
         f"{sc.n_agents} agents, {sc.num_targets} targets, {sc.sim.epochs} epochs of "
-        f"{sc.sim.dt * sc.sim.steps_per_epoch:g} s. Fleet OSPA (c = 40 m, p = 2: the mean over "
+        f"{sc.sim.period:g} s. Fleet OSPA (c = 40 m, p = 2: the mean over "
         "agents of each agent's OSPA), in metres; ± is the 95% confidence half-width over "
         f"trials (Student t). All held = the fraction of the epochs after t = {HELD_AFTER:g} s in "
         "which every existing target is within 10 m of some agent's confirmed track.",

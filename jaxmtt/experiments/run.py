@@ -412,7 +412,7 @@ def summarize(
 
     import jaxmtt
 
-    period = scenario.sim.dt * scenario.sim.steps_per_epoch
+    period = scenario.sim.period
     policies = {}
     for r in runs:
         n = len(r.trials)
