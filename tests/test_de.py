@@ -38,6 +38,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy.optimize import differential_evolution
 
+from jaxmtt.config import PlannerConfig
 from jaxmtt.planning import de
 from jaxmtt.planning.de import DESettings, DEState
 
@@ -151,7 +152,14 @@ def scipy_de(name, d, settings, generations, seed):
 
 def test_settings_defaults_and_hashable():
     s = DESettings()
-    assert (s.population, s.generations, s.F, s.CR) == (32, 20, 0.8, 0.9)
+    assert (s.population, s.generations, s.F, s.CR) == (16, 10, 0.8, 0.9)  # the planner's
+    p = PlannerConfig()
+    assert (s.population, s.generations, s.F, s.CR) == (
+        p.population,
+        p.generations,
+        p.de_f,
+        p.de_cr,
+    )
     assert (s.strategy, s.bounds_mode, s.dither) == ("rand1bin", "reflect", None)
     assert hash(s) == hash(DESettings(F=0.8)) and s == DESettings(F=0.8)
     assert isinstance(DESettings(F=1).F, float)
@@ -611,7 +619,9 @@ def test_best1bin_with_dither_converges():
 
 @pytest.mark.jitted
 def test_polar_one_agent_with_defaults():
-    """One agent's action (the agent-by-agent planner's problem) with the default settings.
+    """One agent's action (the agent-by-agent planner's problem) with population 32, 20
+    generations (the DE's defaults when the tolerances below were measured; the defaults are
+    now the planner's 16 and 10, whose decisions the closed-loop tests cover).
 
     Reward ``-|v - v_target|^2``, seeded with the base action ``(0.5, 0)`` (heading 0). The
     heading box is ``[c - pi, c + pi]``: ``c = pi`` is the default box ``[0, 2 pi]``, ``c = 0``
@@ -630,7 +640,8 @@ def test_polar_one_agent_with_defaults():
         def reward(pop):
             return -jnp.sum((de.polar_to_velocity(pop) - target) ** 2, axis=(-2, -1))
 
-        st = de.maximize(key, reward, lo, hi, DESettings(), seeds=seeds)
+        settings = DESettings(population=32, generations=20)
+        st = de.maximize(key, reward, lo, hi, settings, seeds=seeds)
         return st, reward(seeds)[0], lo, hi
 
     run = jax.jit(solve)
