@@ -9,12 +9,18 @@ Communication faults (``docs/consensus.md``, "Communication faults"): :func:`lin
 which links work in each consensus iteration (independent losses, a lost link is lost both
 ways), :func:`dropout_active` which agents are in the network at a sensing instant; the
 consensus then weighs each iteration on the graph of the links that worked.
+
+The entry-level closed forms are written here once, broadcastable over trailing batch axes, and
+called both by the matrix code below and by the planner's fused Q kernel
+(``jaxmtt.planning.fused``, on ``[n, n, batch]`` arrays): :func:`within_range` (an edge),
+:func:`weights_from_degrees` (``W`` from the adjacency and the degrees) and
+:func:`consensus_power` (``W^L``).
 """
 
 from __future__ import annotations
 
 import numbers
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import jax
@@ -60,11 +66,21 @@ def proximity_graph(
     diff = positions[:, None, :] - positions[None, :, :]
     dist_sq = jnp.sum(diff * diff, axis=-1)
     d_c = jnp.asarray(comm_range, dtype=positions.dtype)
-    adj = (dist_sq <= d_c * d_c) & ~jnp.eye(n, dtype=bool)
+    adj = within_range(dist_sq, d_c) & ~jnp.eye(n, dtype=bool)
     if active is not None:
         active = jnp.asarray(active, dtype=bool)
         adj = adj & active[:, None] & active[None, :]
     return adj
+
+
+def within_range(
+    dist_sq: Float[Array, "..."], comm_range: float | Float[Array, "..."]
+) -> Bool[Array, "..."]:
+    """The edge test of :func:`proximity_graph` on squared distances: ``|p_i - p_j|^2 <= d_c^2``.
+
+    Broadcasting; the fused Q kernel calls it on its ``[n, n, batch]`` squared distances.
+    """
+    return dist_sq <= comm_range * comm_range
 
 
 def cap_degree(
@@ -145,10 +161,54 @@ def consensus_weights(adj: Bool[Array, "n n"], kind: str = "paper") -> Float[Arr
     n = adj.shape[0]
     eye = jnp.eye(n, dtype=bool)
     deg = jnp.sum(adj, axis=1).astype(jnp.result_type(float))
+    return weights_from_degrees(adj, deg, eye, kind)
+
+
+def weights_from_degrees(
+    adj: Bool[Array, "n n *batch"],
+    deg: Float[Array, "n *batch"],
+    eye: Bool[Array, "n n *batch"],
+    kind: str,
+    row_sum: Callable[[Array], Array] | None = None,
+) -> Float[Array, "n n *batch"]:
+    """The weights of :func:`consensus_weights` from the adjacency and the degrees (broadcasting).
+
+    ``"paper"``: ``w_ij = 1 / (1 + d(i))`` on ``N(i) ∪ {i}``; ``"metropolis"``: ``w_ij = 1 / (1 +
+    max(d(i), d(j)))`` on ``N(i)``, ``w_ii = 1 - sum_j w_ij``. The agent axes lead, any trailing
+    axes are a batch (the fused Q kernel's ``[n, n, batch]``).
+
+    Args:
+        adj: Adjacency, diagonal false.
+        deg: Degrees ``d(i)`` as floats.
+        eye: The diagonal (broadcastable to ``adj``).
+        kind: ``"paper"`` or ``"metropolis"`` (validated by :func:`consensus_weights`).
+        row_sum: ``sum_j off[i, j]`` of the off-diagonal weights, over axis 1 (default
+            ``jnp.sum``; the fused kernel adds the ``n`` terms one by one, faster on CPU).
+
+    Returns:
+        ``W``, rows summing to 1.
+    """
     if kind == "paper":
-        return jnp.where(adj | eye, 1.0 / (1.0 + deg)[:, None], 0.0)
+        return jnp.where(adj | eye, 1.0 / (1.0 + deg[:, None]), 0.0)
     off = jnp.where(adj, 1.0 / (1.0 + jnp.maximum(deg[:, None], deg[None, :])), 0.0)
-    return off + jnp.diag(1.0 - jnp.sum(off, axis=1))
+    total = jnp.sum(off, axis=1) if row_sum is None else row_sum(off)
+    return off + jnp.where(eye, (1.0 - total)[:, None], 0.0)
+
+
+def consensus_power(
+    W: Float[Array, "n n *batch"],
+    iterations: int,
+    matmul: Callable[[Array, Array], Array] | None = None,
+) -> Float[Array, "n n *batch"]:
+    """``W^L`` for ``L = iterations >= 1``: ``A = W``, then ``A = W A`` ``L - 1`` times.
+
+    ``matmul(W, A)`` is the product (default ``W @ A``); the fused Q kernel passes its batched
+    element-wise one over ``[n, n, batch]`` arrays.
+    """
+    A = W
+    for _ in range(iterations - 1):
+        A = W @ A if matmul is None else matmul(W, A)
+    return A
 
 
 def link_losses(

@@ -12,6 +12,11 @@ power spectral density of the acceleration noise (m^2 s^-3).
 Agent state ``s = (x, y, theta, vx, vy)``: the control is the commanded velocity, clipped to
 ``v_max`` by its norm; the heading follows the velocity, ``theta = atan2(vy, vx)``, and is kept
 unchanged while the agent hovers (zero speed).
+
+The entry-level closed forms are written here once, elementwise and broadcastable, for both the
+matrix code and the planner's fused Q kernel (``jaxmtt.planning.fused``, which holds every matrix
+entry as its own array): :func:`speed_scale` (the speed clip), :func:`ncv_predict_mean_entries`
+and :func:`ncv_predict_cov_entries` (the NCV prediction ``F x`` and ``F P F^T + Q``).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmtt.types import AgentState
+from jaxmtt.utils.linalg import Mat2, Sym2, Sym4
 
 if TYPE_CHECKING:
     from jaxtyping import Array, Float
@@ -72,15 +78,61 @@ def ncv_predict_state(
     x: Float[Array, "... 4"], dt: float | Float[Array, ""]
 ) -> Float[Array, "... 4"]:
     """Noise-free NCV propagation ``x + dt * v`` (batched over leading axes)."""
-    pos = x[..., :2] + dt * x[..., 2:]
-    return jnp.concatenate([pos, x[..., 2:]], axis=-1)
+    return jnp.stack(ncv_predict_mean_entries(*(x[..., k] for k in range(4)), dt), axis=-1)
+
+
+def ncv_predict_mean_entries(
+    x: Float[Array, "..."],
+    y: Float[Array, "..."],
+    vx: Float[Array, "..."],
+    vy: Float[Array, "..."],
+    dt: float | Float[Array, ""],
+) -> tuple[Float[Array, "..."], Float[Array, "..."], Float[Array, "..."], Float[Array, "..."]]:
+    """``F x`` of the NCV model entry-wise: ``(x + dt vx, y + dt vy, vx, vy)`` (broadcasting)."""
+    return x + dt * vx, y + dt * vy, vx, vy
+
+
+def ncv_predict_cov_entries(
+    p: Sym4,
+    dt: float | Float[Array, ""],
+    q_xx: float | Float[Array, ""],
+    q_xv: float | Float[Array, ""],
+    q_vv: float | Float[Array, ""],
+) -> Sym4:
+    """``F P F^T + Q`` of the NCV model entry-wise (:class:`~jaxmtt.utils.linalg.Sym4`).
+
+    ``F = [[I, dt I], [0, I]]``; ``Q``'s isotropic blocks are given by their entries ``q_xx =
+    Q[0, 0]``, ``q_xv = Q[0, 2]``, ``q_vv = Q[2, 2]`` (of :func:`ncv_matrices`). Used by the
+    fused Q kernel; the matrix form is ``jaxmtt.filters.kalman.predict`` with ``ncv_matrices``.
+    """
+    pp, pv, vv = p.pp, p.pv, p.vv
+    t2 = dt * dt
+    new_pp = Sym2(
+        pp.a + 2 * dt * pv.a + t2 * vv.a + q_xx,
+        pp.b + dt * (pv.b + pv.c) + t2 * vv.b,
+        pp.d + 2 * dt * pv.d + t2 * vv.d + q_xx,
+    )
+    new_pv = Mat2(
+        pv.a + dt * vv.a + q_xv, pv.b + dt * vv.b, pv.c + dt * vv.b, pv.d + dt * vv.d + q_xv
+    )
+    new_vv = Sym2(vv.a + q_vv, vv.b, vv.d + q_vv)
+    return Sym4(new_pp, new_pv, new_vv)
+
+
+def speed_scale(
+    speed: Float[Array, "..."], v_max: Float[Array, "..."] | float
+) -> Float[Array, "..."]:
+    """The factor that clips a command of norm ``speed`` to ``v_max`` (1 when not faster).
+
+    ``v_max / speed`` above ``v_max``, else 1 (broadcasting). The one rule of :func:`clip_speed`
+    and of the fused Q kernel's imagined moves (each computes the norm in its own layout).
+    """
+    return jnp.where(speed > v_max, v_max / jnp.where(speed > 0, speed, 1.0), 1.0)
 
 
 def clip_speed(u: Float[Array, "2"], v_max: Float[Array, ""] | float) -> Float[Array, "2"]:
     """Scale a velocity command down to norm ``v_max`` if it is faster (direction kept)."""
-    speed = jnp.sqrt(jnp.sum(u * u))
-    scale = jnp.where(speed > v_max, v_max / jnp.where(speed > 0, speed, 1.0), 1.0)
-    return u * scale
+    return u * speed_scale(jnp.sqrt(jnp.sum(u * u)), v_max)
 
 
 def agent_init(pos: Float[Array, "2"], theta: float | Float[Array, ""] = 0.0) -> AgentState:

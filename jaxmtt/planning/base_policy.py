@@ -25,6 +25,12 @@ Two settings cover what the paper leaves open, the agent with nothing within ``d
   needs no coverage: with an empty belief every candidate has the same Q.
 
 So with ``search = "uncertain"`` an agent never hovers while its picture holds a track.
+
+The rule is written once, as broadcastable entry-level functions that both :func:`base_velocity`
+(one agent, vmapped by the reference Q-value) and the planner's fused Q kernel
+(``jaxmtt.planning.fused``, every agent, track and batch member at once) call:
+:func:`choose_track` (which track), :func:`base_speed` (how fast, signed) and
+:func:`base_velocity_entries` (the velocity).
 """
 
 from __future__ import annotations
@@ -38,7 +44,7 @@ from jaxmtt.types import CONFIRMED, TrackTable
 from jaxmtt.utils.linalg import psd_inv
 
 if TYPE_CHECKING:
-    from jaxtyping import Array, Bool, Float
+    from jaxtyping import Array, Bool, Float, Int
 
 SIGNS = ("toward", "paper")
 #: ``planner.search`` choices (no track within ``d0``).
@@ -85,22 +91,83 @@ def base_velocity(
     check_sign(sign)
     d = track_pos - agent_pos
     dist = jnp.sqrt(jnp.sum(d * d, axis=-1))
+    t_star, has = choose_track(dist, info_trace, eligible, d0, search)
+    dist_t = dist[t_star]
+    vx, vy = base_velocity_entries(
+        d[t_star, 0], d[t_star, 1], dist_t, has, v0, period, sign, divide=True
+    )
+    return jnp.stack([vx, vy])
+
+
+def choose_track(
+    dist: Float[Array, "*lead T *batch"],
+    info_trace: Float[Array, "*lead T *batch"],
+    eligible: Bool[Array, "*lead T *batch"],
+    d0: float | Float[Array, "..."],
+    search: str,
+    axis: int = -1,
+) -> tuple[Int[Array, "*lead *batch"], Bool[Array, "*lead *batch"]]:
+    """The base policy's track (broadcasting over every axis but the track ``axis``).
+
+    Among the eligible tracks within ``d0``, the one with the smallest ``tr(Omega)``; with none
+    there, ``search = "uncertain"`` takes the eligible tracks anywhere, ``"none"`` none.
+
+    Returns:
+        ``(index, has)``: the chosen track along ``axis`` and whether there is one.
+
+    Raises:
+        ValueError: If ``search`` is not one of :data:`SEARCH`.
+    """
     ok = eligible & (dist <= d0)
     if search == "uncertain":
-        ok = jnp.where(jnp.any(ok), ok, eligible)
+        ok = jnp.where(jnp.any(ok, axis=axis, keepdims=True), ok, eligible)
     elif search != "none":
         raise ValueError(f"search = {search!r} is not allowed: choose one of {list(SEARCH)}")
     big = jnp.asarray(jnp.finfo(info_trace.dtype).max, info_trace.dtype)
-    t_star = jnp.argmin(jnp.where(ok, info_trace, big))
-    has = jnp.any(ok)
-    dist_t = dist[t_star]
-    direction = d[t_star] / jnp.where(dist_t > 0, dist_t, 1.0)
+    return jnp.argmin(jnp.where(ok, info_trace, big), axis=axis), jnp.any(ok, axis=axis)
+
+
+def base_speed(
+    dist: Float[Array, "..."], v0: float | Float[Array, "..."], period: float, sign: str
+) -> Float[Array, "..."]:
+    """The signed base speed toward a track ``dist`` away (broadcasting).
+
+    ``"toward"``: ``min(v0, dist / period)`` (no overshoot); ``"paper"``: ``-v0`` (the printed,
+    reversed formula).
+    """
     if sign == "paper":
-        speed = jnp.asarray(v0, direction.dtype)
-        direction = -direction
+        return -jnp.broadcast_to(jnp.asarray(v0, dist.dtype), jnp.shape(dist))
+    return jnp.minimum(v0, dist / period)
+
+
+def base_velocity_entries(
+    dx: Float[Array, "..."],
+    dy: Float[Array, "..."],
+    dist: Float[Array, "..."],
+    has: Bool[Array, "..."],
+    v0: float | Float[Array, "..."],
+    period: float,
+    sign: str,
+    *,
+    divide: bool = False,
+) -> tuple[Float[Array, "..."], Float[Array, "..."]]:
+    """The base velocity toward the chosen track at ``(dx, dy)``, ``dist`` away (broadcasting).
+
+    ``base_speed * (dx, dy) / dist``, zero where there is no track (``has`` false) or the agent
+    is on it. Two roundings of the unit vector, kept because published float32 results depend on
+    each: ``divide = True`` (:func:`base_velocity`, the closed loop's base policy):
+    ``speed * (dx / dist)``; ``divide = False`` (the fused Q kernel): ``speed * dx * (1 /
+    dist)``.
+    """
+    speed = base_speed(dist, v0, period, sign)
+    safe = jnp.where(dist > 0, dist, 1.0)
+    if divide:
+        vx, vy = speed * (dx / safe), speed * (dy / safe)
     else:
-        speed = jnp.minimum(v0, dist_t / period)
-    return jnp.where(has & (dist_t > 0), speed * direction, 0.0)
+        inv = 1.0 / safe
+        vx, vy = speed * dx * inv, speed * dy * inv
+    go = has & (dist > 0)
+    return jnp.where(go, vx, 0.0), jnp.where(go, vy, 0.0)
 
 
 def info_traces(table: TrackTable) -> Float[Array, " T"]:

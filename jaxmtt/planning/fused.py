@@ -16,125 +16,38 @@ A test checks that this equals the reference implementation and an independent n
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmtt.consensus.graph import consensus_power, weights_from_degrees, within_range
+from jaxmtt.models.motion import ncv_predict_cov_entries, ncv_predict_mean_entries, speed_scale
+from jaxmtt.planning.base_policy import base_velocity_entries, choose_track
 from jaxmtt.planning.belief import rollout_steps, step_model
 from jaxmtt.planning.rollout_model import mwtp_penalty, rollout_params
-from jaxmtt.world.occlusion import in_circles
+from jaxmtt.sensors.camera import fov_entries, noise_inv_entries
+from jaxmtt.utils.linalg import (
+    Mat2,
+    Sym2,
+    Sym4,
+    full2,
+    inv_sym4,
+    matvec_sym4,
+    mul2,
+    sym4_from_dense,
+    sym_part2,
+    trace_inv_sym4,
+    transpose2,
+)
+from jaxmtt.world.occlusion import edge_crossing, in_circles, in_rect
 
 if TYPE_CHECKING:
     from jaxtyping import Array, Bool, Float
 
     from jaxmtt.config import Scenario
     from jaxmtt.planning.belief import PlanInputs
-
-
-class Sym2(NamedTuple):
-    """Symmetric 2x2 matrix as entry arrays."""
-
-    a: Array  # (0, 0)
-    b: Array  # (0, 1) = (1, 0)
-    d: Array  # (1, 1)
-
-
-class Mat2(NamedTuple):
-    """General 2x2 matrix as entry arrays."""
-
-    a: Array
-    b: Array
-    c: Array
-    d: Array
-
-
-class Sym4(NamedTuple):
-    """Symmetric 4x4 matrix as its position block ``pp``, cross block ``pv`` and velocity ``vv``."""
-
-    pp: Sym2
-    pv: Mat2
-    vv: Sym2
-
-
-def _inv_sym2(m: Sym2) -> Sym2:
-    det = m.a * m.d - m.b * m.b
-    r = 1.0 / det
-    return Sym2(m.d * r, -m.b * r, m.a * r)
-
-
-def _mul(x: Mat2, y: Mat2) -> Mat2:
-    return Mat2(
-        x.a * y.a + x.b * y.c,
-        x.a * y.b + x.b * y.d,
-        x.c * y.a + x.d * y.c,
-        x.c * y.b + x.d * y.d,
-    )
-
-
-def _full(s: Sym2) -> Mat2:
-    return Mat2(s.a, s.b, s.b, s.d)
-
-
-def _t(x: Mat2) -> Mat2:
-    return Mat2(x.a, x.c, x.b, x.d)
-
-
-def _sym_of(x: Mat2) -> Sym2:
-    return Sym2(x.a, 0.5 * (x.b + x.c), x.d)
-
-
-def inv_sym4(m: Sym4) -> Sym4:
-    """Inverse of an SPD 4x4 matrix by blocks: ``S = A - B D^-1 B^T`` (Schur complement)."""
-    d_inv = _inv_sym2(m.vv)
-    K = _mul(m.pv, _full(d_inv))  # B D^-1
-    s = _sym_of(_mul(K, _t(m.pv)))
-    s_inv = _inv_sym2(Sym2(m.pp.a - s.a, m.pp.b - s.b, m.pp.d - s.d))
-    pv = _mul(_full(s_inv), K)  # S^-1 B D^-1
-    vv = _sym_of(_mul(_t(K), pv))  # D^-1 B^T S^-1 B D^-1
-    return Sym4(
-        pp=s_inv,
-        pv=Mat2(-pv.a, -pv.b, -pv.c, -pv.d),
-        vv=Sym2(d_inv.a + vv.a, d_inv.b + vv.b, d_inv.d + vv.d),
-    )
-
-
-def _matvec4(m: Sym4, v: tuple[Array, Array, Array, Array]) -> tuple[Array, Array, Array, Array]:
-    x, y, vx, vy = v
-    return (
-        m.pp.a * x + m.pp.b * y + m.pv.a * vx + m.pv.b * vy,
-        m.pp.b * x + m.pp.d * y + m.pv.c * vx + m.pv.d * vy,
-        m.pv.a * x + m.pv.c * y + m.vv.a * vx + m.vv.b * vy,
-        m.pv.b * x + m.pv.d * y + m.vv.b * vx + m.vv.d * vy,
-    )
-
-
-def _predict_cov(p: Sym4, tau: float, qa: float, qb: float, qc: float) -> Sym4:
-    """``F P F^T + Q`` for ``F = [[I, tau I], [0, I]]`` and the NCV ``Q`` (isotropic blocks)."""
-    pp, pv, vv = p.pp, p.pv, p.vv
-    t2 = tau * tau
-    new_pp = Sym2(
-        pp.a + 2 * tau * pv.a + t2 * vv.a + qa,
-        pp.b + tau * (pv.b + pv.c) + t2 * vv.b,
-        pp.d + 2 * tau * pv.d + t2 * vv.d + qa,
-    )
-    new_pv = Mat2(
-        pv.a + tau * vv.a + qb, pv.b + tau * vv.b, pv.c + tau * vv.b, pv.d + tau * vv.d + qb
-    )
-    new_vv = Sym2(vv.a + qc, vv.b, vv.d + qc)
-    return Sym4(new_pp, new_pv, new_vv)
-
-
-def _sym4_from_dense(m: Float[Array, "... 4 4"]) -> Sym4:
-    def s(i, j):
-        return 0.5 * (m[..., i, j] + m[..., j, i])
-
-    return Sym4(
-        pp=Sym2(m[..., 0, 0], s(0, 1), m[..., 1, 1]),
-        pv=Mat2(m[..., 0, 2], m[..., 0, 3], m[..., 1, 2], m[..., 1, 3]),
-        vv=Sym2(m[..., 2, 2], s(2, 3), m[..., 3, 3]),
-    )
 
 
 #: The horizon's steps run as a ``lax.scan`` that is NOT unrolled: the loop boundary
@@ -230,78 +143,42 @@ def _setup(trajs, inputs, acts, scenario):
     return px, py, (ux, uy, planned), ys
 
 
-def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl, dtype):
-    """Base policy of every agent on track positions/information traces ``[n or 1, T, B]``."""
-    sign = pl.base_policy_sign
+def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl):
+    """Base policy of every agent on track positions/information traces ``[n or 1, T, B]``.
+
+    The rule is :mod:`jaxmtt.planning.base_policy`'s (:func:`choose_track` over the track axis,
+    :func:`base_velocity_entries`); here only the layout: the chosen track's offset picked by a
+    one-hot sum.
+    """
     T = tr_om.shape[1]
-    v0 = params.v0[:, None]
     d0 = params.d0[:, None, None]
     dx, dy = mx - px[:, None, :], my - py[:, None, :]
     dist = jnp.sqrt(dx * dx + dy * dy)
-    ok = valid & (dist <= d0)
-    if pl.search == "uncertain":
-        ok = jnp.where(jnp.any(ok, axis=1, keepdims=True), ok, valid)
-    big = jnp.asarray(jnp.finfo(dtype).max, dtype)
-    pick = jnp.argmin(jnp.where(ok, tr_om, big), axis=1)  # [n, B]
+    pick, has = choose_track(dist, tr_om, valid, d0, pl.search, axis=1)  # [n, B]
     onehot = jnp.arange(T)[None, :, None] == pick[:, None, :]
-    has = jnp.any(ok, axis=1)
     sdx = jnp.sum(jnp.where(onehot, dx, 0.0), axis=1)
     sdy = jnp.sum(jnp.where(onehot, dy, 0.0), axis=1)
     sd = jnp.sqrt(sdx * sdx + sdy * sdy)
-    inv_sd = 1.0 / jnp.where(sd > 0, sd, 1.0)
-    if sign == "paper":
-        speed, sgn = jnp.broadcast_to(v0, sd.shape), -1.0
-    else:
-        speed, sgn = jnp.minimum(v0, sd / tau), 1.0
-    go = has & (sd > 0)
-    return jnp.where(go, sgn * speed * sdx * inv_sd, 0.0), jnp.where(
-        go, sgn * speed * sdy * inv_sd, 0.0
-    )
+    return base_velocity_entries(sdx, sdy, sd, has, params.v0[:, None], tau, pl.base_policy_sign)
 
 
 def _move(px, py, ax, ay, v_max, tau):
-    sp = jnp.sqrt(ax * ax + ay * ay)
-    scale = jnp.where(sp > v_max, v_max / jnp.where(sp > 0, sp, 1.0), 1.0)
+    """The imagined move: the command clipped to ``v_max`` (:func:`speed_scale`), ``tau`` long."""
+    scale = speed_scale(jnp.sqrt(ax * ax + ay * ay), v_max)
     return px + tau * ax * scale, py + tau * ay * scale
 
 
 def _obs_info(yx, yy, px, py, vis, cams):
     """Information ``J = H^T R^-1 H`` (entries ``[n, T, B]``) of every agent's sighting.
 
-    ``vis``: the sampled target is valid and not occluded ``[T, B]``.
+    ``vis``: the sampled target is valid and not occluded ``[T, B]``. The FoV test and ``R^-1``
+    are :mod:`jaxmtt.sensors.camera`'s (:func:`fov_entries`, :func:`noise_inv_entries`,
+    ``"bearing"`` form).
     """
-    fov = cams.fov[:, None, None]
-    alpha = cams.alpha[:, None, None]
-    r0 = cams.r0[:, None, None]
     dx, dy = yx[None] - px[:, None, :], yy[None] - py[:, None, :]
-    half = 0.5 * fov
-    seen = vis[None] & (jnp.abs(dx) <= half) & (jnp.abs(dy) <= half)
-    d = jnp.sqrt(dx * dx + dy * dy)
-    r = jnp.maximum(d, r0)
-    safe = jnp.where(d > 0, d, 1.0)
-    c = jnp.where(d > 0, dx / safe, 1.0)
-    s = jnp.where(d > 0, dy / safe, 0.0)
-    ia = 1.0 / (alpha * 0.1 * r)
-    ib = 1.0 / (alpha * 0.1 * jnp.pi * r)
-    w = jnp.where(seen, 1.0, 0.0)
-    return Sym2(w * (c * c * ia + s * s * ib), w * c * s * (ia - ib), w * (s * s * ia + c * c * ib))
-
-
-def _trace_inv_sym4(m: Sym4) -> Array:
-    """``tr(m^-1)`` of an SPD 4x4 matrix by blocks, without forming the inverse.
-
-    With ``K = B D^-1`` and ``S = A - K B^T``: ``tr = tr(S^-1) + tr(D^-1) + tr(K^T S^-1 K)``.
-    """
-    d_inv = _inv_sym2(m.vv)
-    K = _mul(m.pv, _full(d_inv))
-    s = _sym_of(_mul(K, _t(m.pv)))
-    sa, sb, sd = m.pp.a - s.a, m.pp.b - s.b, m.pp.d - s.d
-    r = 1.0 / (sa * sd - sb * sb)
-    # K K^T (symmetric) against S^-1 = [[sd, -sb], [-sb, sa]] / det
-    kk_a = K.a * K.a + K.b * K.b
-    kk_b = K.a * K.c + K.b * K.d
-    kk_d = K.c * K.c + K.d * K.d
-    return (sd + sa + sd * kk_a - 2.0 * sb * kk_b + sa * kk_d) * r + d_inv.a + d_inv.d
+    seen = vis[None] & fov_entries(dx, dy, cams.fov[:, None, None])
+    alpha, r0 = cams.alpha[:, None, None], cams.r0[:, None, None]
+    return Sym2(*noise_inv_entries(dx, dy, alpha, r0, seen=seen))
 
 
 def _q_shared(trajs, inputs, acts, scenario, *, weight: float):
@@ -321,7 +198,7 @@ def _q_shared(trajs, inputs, acts, scenario, *, weight: float):
     qa, qb, qc = _entries(Qn, dtype)
     valid = belief.valid[None, :, None]
     # the initial belief does not depend on the batch: [T, 1] until the first observation
-    cov = _map(lambda a: a[:, None], _sym4_from_dense(belief.cov))
+    cov = _map(lambda a: a[:, None], sym4_from_dense(belief.cov))
     mean = tuple(belief.mean[:, k, None] for k in range(4))
     px, py, plan, ys = _setup(trajs, inputs, acts, scenario)
     vis = _visible_samples(trajs, params.occ, P) & valid[0][None]  # [K1, T, B]
@@ -334,17 +211,17 @@ def _q_shared(trajs, inputs, acts, scenario, *, weight: float):
     def base_of(carry, aux):
         px, py, _, mean, tr_om, _ = carry
         return _base_action(
-            mean[0][None], mean[1][None], tr_om[None], px, py, valid, params, tau, pl, dtype
+            mean[0][None], mean[1][None], tr_om[None], px, py, valid, params, tau, pl
         )
 
     def advance(carry, aux, yx, yy, vk, ax, ay):
         """Move, predict, observe and collect the reward of one imagined step."""
         px, py, cov, mean, tr_om, total = carry
         px, py = _move(px, py, ax, ay, v_max, h)
-        mean = (mean[0] + h * mean[2], mean[1] + h * mean[3], mean[2], mean[3])
-        cov = _predict_cov(cov, h, qa, qb, qc)
+        mean = ncv_predict_mean_entries(*mean, h)
+        cov = ncv_predict_cov_entries(cov, h, qa, qb, qc)
         J = _weighted_obs_info(yx, yy, px, py, vk, cams, weight)
-        tr_om = _trace_inv_sym4(cov) + J.a + J.d
+        tr_om = trace_inv_sym4(cov) + J.a + J.d
         cov, mean = _woodbury_update(cov, mean, J, yx, yy)
         if pl.reward == "info_trace":
             per = tr_om
@@ -446,13 +323,13 @@ def _woodbury_update(cov: Sym4, mean, J: Sym2, yx, yy):
     )
     r = 1.0 / (M.a * M.d - M.b * M.c)
     Minv = Mat2(M.d * r, -M.b * r, -M.c * r, M.a * r)
-    JM = _mul(_full(J), Minv)  # J (I + P_pp J)^-1, symmetric in exact arithmetic
-    Cp = _full(cov.pp)
-    G_p = _mul(Cp, JM)  # rows of P H^T J (I + ...)^-1 for the position ...
-    G_v = _mul(_t(cov.pv), JM)  # ... and the velocity entries
-    new_pp = _sym_of(_mul(G_p, Cp))
-    new_pv = _mul(G_p, cov.pv)
-    new_vv = _sym_of(_mul(G_v, cov.pv))
+    JM = mul2(full2(J), Minv)  # J (I + P_pp J)^-1, symmetric in exact arithmetic
+    Cp = full2(cov.pp)
+    G_p = mul2(Cp, JM)  # rows of P H^T J (I + ...)^-1 for the position ...
+    G_v = mul2(transpose2(cov.pv), JM)  # ... and the velocity entries
+    new_pp = sym_part2(mul2(G_p, Cp))
+    new_pv = mul2(G_p, cov.pv)
+    new_vv = sym_part2(mul2(G_v, cov.pv))
     cov = Sym4(
         Sym2(cov.pp.a - new_pp.a, cov.pp.b - new_pp.b, cov.pp.d - new_pp.d),
         Mat2(*(a - b for a, b in zip(cov.pv, new_pv, strict=True))),
@@ -480,26 +357,16 @@ def _weighted_obs_info(yx, yy, px, py, vis, cams, weight: float) -> Sym2:
 
     ``w = 1/n`` is the fleet average (consensus on a complete graph), ``w = 1`` central fusion.
 
-    ``R^-1 = G diag(1/a, 1/b) G^T / alpha`` with ``a = 0.1 r``, ``b = pi a``, ``G`` the rotation
-    to the line of sight: with ``c^2 = dx^2 / d^2`` and ``cs = dx dy / d^2`` the entries are
-    ``ib + c^2 (ia - ib)``, ``cs (ia - ib)`` and ``ia - c^2 (ia - ib)``.
+    ``R^-1``'s entries are :func:`jaxmtt.sensors.camera.noise_inv_entries`' (``"difference"``
+    form: ``ib + c^2 (ia - ib)``, ``cs (ia - ib)``, ``ia - c^2 (ia - ib)``, ``ia`` weighted).
     """
     n = px.shape[0]
     acc = None
     for i in range(n):
         dx, dy = yx - px[i], yy - py[i]
-        half = 0.5 * cams.fov[i]
-        seen = vis & (jnp.abs(dx) <= half) & (jnp.abs(dy) <= half)
-        d2 = dx * dx + dy * dy
-        pos = d2 > 0
-        inv_d2 = 1.0 / jnp.where(pos, d2, 1.0)
-        c2 = jnp.where(pos, dx * dx * inv_d2, 1.0)
-        cs = dx * dy * inv_d2
-        r = jnp.maximum(jnp.sqrt(d2), cams.r0[i])
-        # 1 / (alpha * 0.1 r), the along-range entry of R^-1, weighted
-        ia = jnp.where(seen, weight / (cams.alpha[i] * 0.1 * r), 0.0)
-        delta = ia * (1.0 - 1.0 / jnp.pi)  # ia - ib
-        e = (ia - delta + c2 * delta, cs * delta, ia - c2 * delta)
+        seen = vis & fov_entries(dx, dy, cams.fov[i])
+        alpha, r0 = cams.alpha[i], cams.r0[i]
+        e = noise_inv_entries(dx, dy, alpha, r0, seen=seen, weight=weight, form="difference")
         acc = e if acc is None else tuple(a + b for a, b in zip(acc, e, strict=True))
     return Sym2(*acc)
 
@@ -518,10 +385,10 @@ def _q_per_agent(trajs: Float[Array, "S N1 T 4"], inputs: PlanInputs, acts, scen
     qa, qb, qc = _entries(Qn, dtype)
     valid = belief.valid[None, :, None]  # [1, T, 1]
     # the initial belief does not depend on agent or batch: [1, T, 1] until the first step
-    cov = _map(lambda a: a[None, :, None], _sym4_from_dense(belief.cov))
+    cov = _map(lambda a: a[None, :, None], sym4_from_dense(belief.cov))
     mean0 = tuple(belief.mean[None, :, k, None] for k in range(4))
     omega = inv_sym4(cov)
-    q = _matvec4(omega, mean0)
+    q = matvec_sym4(omega, mean0)
     px, py, plan, ys = _setup(trajs, inputs, acts, scenario)
     vis = _visible_samples(trajs, params.occ, P) & valid[0][None]  # [K1, T, B]
     v_max = params.v_max[:, None]
@@ -529,12 +396,12 @@ def _q_per_agent(trajs: Float[Array, "S N1 T 4"], inputs: PlanInputs, acts, scen
 
     def observe(px, py, cov, omega, q, yx, yy, vk, ax, ay):
         """Move, predict and observe: the agents' beliefs before consensus."""
-        mean = _matvec4(cov, q)
+        mean = matvec_sym4(cov, q)
         px, py = _move(px, py, ax, ay, v_max, h)
         # predict (covariance form) and back to information form
-        mean = (mean[0] + h * mean[2], mean[1] + h * mean[3], mean[2], mean[3])
-        omega = inv_sym4(_predict_cov(cov, h, qa, qb, qc))
-        q = _matvec4(omega, mean)
+        mean = ncv_predict_mean_entries(*mean, h)
+        omega = inv_sym4(ncv_predict_cov_entries(cov, h, qa, qb, qc))
+        q = matvec_sym4(omega, mean)
         # observe the sampled targets
         J = _obs_info(yx, yy, px, py, vk, params.cams)
         zx, zy = yx[None], yy[None]
@@ -575,11 +442,9 @@ def _q_per_agent(trajs: Float[Array, "S N1 T 4"], inputs: PlanInputs, acts, scen
 
     def base_of(carry, aux):
         cov, omega, q, _ = aux
-        mean = _matvec4(cov, q)
+        mean = matvec_sym4(cov, q)
         tr_om = omega.pp.a + omega.pp.d + omega.vv.a + omega.vv.d
-        return _base_action(
-            mean[0], mean[1], tr_om, carry[0], carry[1], valid, params, tau, pl, dtype
-        )
+        return _base_action(mean[0], mean[1], tr_om, carry[0], carry[1], valid, params, tau, pl)
 
     def advance(carry, aux, yx, yy, vk, ax, ay):
         px, py, _, _, total = carry
@@ -606,18 +471,14 @@ def _visible(occ, yx: Array, yy: Array) -> Array:
     out = jnp.ones(yx.shape, bool)
     rects = occ.rects.astype(yx.dtype)
     for i in range(rects.shape[0]):
-        x0, x1, y0, y1 = rects[i, 0], rects[i, 1], rects[i, 2], rects[i, 3]
-        out = out & ~((yx >= x0) & (yx <= x1) & (yy >= y0) & (yy <= y1))
+        out = out & ~in_rect(rects[i, 0], rects[i, 1], rects[i, 2], rects[i, 3], yx, yy)
     polys = occ.polys.astype(yx.dtype)
     for i in range(polys.shape[0]):
         vx, vy = polys[i, :, 0], polys[i, :, 1]
         wx, wy = jnp.roll(vx, 1), jnp.roll(vy, 1)
         inside = jnp.zeros(yx.shape, bool)
         for e in range(polys.shape[1]):
-            straddles = (vy[e] > yy) != (wy[e] > yy)
-            denom = jnp.where(straddles, wy[e] - vy[e], 1.0)
-            x_cross = vx[e] + (yy - vy[e]) * (wx[e] - vx[e]) / denom
-            inside = inside ^ (straddles & (yx < x_cross))
+            inside = inside ^ edge_crossing(vx[e], vy[e], wx[e], wy[e], yx, yy)
         out = out & ~inside
     if occ.circles.shape[0]:
         circles = jnp.asarray(occ.circles, yx.dtype)
@@ -638,18 +499,17 @@ def _lsum(x: Array, axis: int) -> Array:
 
 
 def _consensus_power(px, py, comm_range: float, kind: str, iterations: int, eye) -> Array:
-    """``W^L`` per batch member, ``[n, n, B]`` (same rules as ``consensus_weights``)."""
+    """``W^L`` per batch member, ``[n, n, B]``: :mod:`jaxmtt.consensus.graph`'s rules.
+
+    The edge test (:func:`within_range`), the weights (:func:`weights_from_degrees`) and the power
+    (:func:`consensus_power`) are the graph module's, broadcast over the batch; the sums over
+    agents are element-wise adds (:func:`_lsum`).
+    """
     dx = px[:, None, :] - px[None, :, :]
     dy = py[:, None, :] - py[None, :, :]
-    adj = (dx * dx + dy * dy <= comm_range * comm_range) & (eye == 0)
+    adj = within_range(dx * dx + dy * dy, comm_range) & (eye == 0)
     deg = _lsum(adj.astype(px.dtype), 1)  # [n, B]
-    if kind == "paper":
-        W = jnp.where(adj | (eye > 0), 1.0 / (1.0 + deg[:, None, :]), 0.0)
-    else:
-        m = 1.0 / (1.0 + jnp.maximum(deg[:, None, :], deg[None, :, :]))
-        off = jnp.where(adj, m, 0.0)
-        W = off + eye * (1.0 - _lsum(off, 1))[:, None, :]
-    A = W
-    for _ in range(iterations - 1):
-        A = _lsum(W[:, :, None, :] * A[None, :, :, :], 1)
-    return A
+    W = weights_from_degrees(adj, deg, eye > 0, kind, row_sum=lambda off: _lsum(off, 1))
+    return consensus_power(
+        W, iterations, matmul=lambda W, A: _lsum(W[:, :, None, :] * A[None, :, :, :], 1)
+    )

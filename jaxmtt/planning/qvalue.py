@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxmtt.consensus import consensus_weights, proximity_graph
+from jaxmtt.consensus.graph import consensus_power
 from jaxmtt.filters.kalman import predict
 from jaxmtt.fleet import FleetParams, observe_track_fuse
 from jaxmtt.models.motion import H_POS, clip_speed
@@ -41,9 +42,9 @@ from jaxmtt.planning.belief import (  # PlanInputs: re-exported, it lived here b
     step_model,
 )
 from jaxmtt.planning.rollout_model import mwtp_penalty, rollout_params
-from jaxmtt.sensors.camera import in_fov, noise_cov
+from jaxmtt.sensors.camera import in_fov, noise_inv
 from jaxmtt.types import CONFIRMED, TrackTable
-from jaxmtt.utils.linalg import inv2x2, psd_inv, symmetrize
+from jaxmtt.utils.linalg import psd_inv, symmetrize
 from jaxmtt.world.occlusion import occluded_batch
 
 if TYPE_CHECKING:
@@ -55,15 +56,16 @@ if TYPE_CHECKING:
 def consensus_matrix(
     pos: Float[Array, "n 2"], comm_range: float, weights: str, iterations: int
 ) -> Float[Array, "n n"]:
-    """``W^L`` for the proximity graph of ``pos`` (identity for ``L = 0``)."""
+    """``W^L`` for the proximity graph of ``pos`` (identity for ``L = 0``).
+
+    :func:`jaxmtt.consensus.graph.consensus_power` of the graph's weights, as matrices (the
+    fused kernel calls the same functions on its batched entries).
+    """
     n = pos.shape[0]
-    A = jnp.eye(n, dtype=pos.dtype)
     if iterations == 0:
-        return A
+        return jnp.eye(n, dtype=pos.dtype)
     W = consensus_weights(proximity_graph(pos, comm_range), weights).astype(pos.dtype)
-    for _ in range(iterations):
-        A = W @ A
-    return A
+    return consensus_power(W, iterations)
 
 
 def _reward(
@@ -223,8 +225,7 @@ def rollout_plan_reference(
 
         def observe(p_i, fov, alpha, r0):
             seen = vis & in_fov(p_i, y, fov)
-            R = jax.vmap(noise_cov, in_axes=(None, 0, None, None))(p_i, y, alpha, r0)
-            Rinv = inv2x2(R)
+            Rinv = jax.vmap(noise_inv, in_axes=(None, 0, None, None))(p_i, y, alpha, r0)
             J = jnp.einsum("ki,tkl,lj->tij", H, Rinv, H)
             g = jnp.einsum("ki,tkl,tl->ti", H, Rinv, y)
             return jnp.where(seen[:, None, None], J, 0.0), jnp.where(seen[:, None], g, 0.0)

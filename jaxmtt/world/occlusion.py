@@ -10,7 +10,10 @@ Regions are axis-aligned rectangles, simple polygons and circles, stored as fixe
   padding and never occludes, even at its centre: fixed-capacity maps (the per-trial random
   forest, :mod:`jaxmtt.world.forest`) fill their unused rows with zeros.
 
-``occluded(map, pos)`` is a pure, vmappable function of arrays.
+``occluded(map, pos)`` is a pure, vmappable function of arrays. Its tests are written once as
+broadcastable entry-level functions, :func:`in_rect`, :func:`edge_crossing` and
+:func:`in_circles`, which the planner's fused Q kernel (``jaxmtt.planning.fused._visible``) calls
+too, on its ``[tracks, batch]`` sample positions.
 """
 
 from __future__ import annotations
@@ -126,14 +129,41 @@ def _occlusion_from_arrays(rects, polygons, circles=()) -> OcclusionMap:
     return OcclusionMap(rects=r.astype(jnp.float32), polys=p, circles=c.astype(jnp.float32))
 
 
-def _in_polygon(poly: Float[Array, "V 2"], pos: Float[Array, "2"]) -> Bool[Array, ""]:
-    x, y = pos[0], pos[1]
-    xi, yi = poly[:, 0], poly[:, 1]
-    xj, yj = jnp.roll(xi, 1), jnp.roll(yi, 1)
+def in_rect(
+    x0: Float[Array, "..."],
+    x1: Float[Array, "..."],
+    y0: Float[Array, "..."],
+    y1: Float[Array, "..."],
+    x: Float[Array, "..."],
+    y: Float[Array, "..."],
+) -> Bool[Array, "..."]:
+    """Whether ``(x, y)`` lies in the rectangle ``[x0, x1] x [y0, y1]`` (boundary inside)."""
+    return (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+
+
+def edge_crossing(
+    xi: Float[Array, "..."],
+    yi: Float[Array, "..."],
+    xj: Float[Array, "..."],
+    yj: Float[Array, "..."],
+    x: Float[Array, "..."],
+    y: Float[Array, "..."],
+) -> Bool[Array, "..."]:
+    """Whether the edge ``(xi, yi) - (xj, yj)`` crosses the ray from ``(x, y)`` toward ``+x``.
+
+    The even-odd test's one edge: a point is inside a polygon when an odd number of its edges
+    cross (broadcasting).
+    """
     straddles = (yi > y) != (yj > y)
     denom = jnp.where(straddles, yj - yi, 1.0)
     x_cross = xi + (y - yi) * (xj - xi) / denom
-    crossings = straddles & (x < x_cross)
+    return straddles & (x < x_cross)
+
+
+def _in_polygon(poly: Float[Array, "V 2"], pos: Float[Array, "2"]) -> Bool[Array, ""]:
+    xi, yi = poly[:, 0], poly[:, 1]
+    xj, yj = jnp.roll(xi, 1), jnp.roll(yi, 1)
+    crossings = edge_crossing(xi, yi, xj, yj, pos[0], pos[1])
     return (jnp.sum(crossings) % 2) == 1
 
 
@@ -155,8 +185,8 @@ def occluded(occ: OcclusionMap, pos: Float[Array, "2"]) -> Bool[Array, ""]:
     """Whether a position lies inside any occluding region."""
     pos = jnp.asarray(pos)
     r = occ.rects.astype(pos.dtype)
-    in_rect = (pos[0] >= r[:, 0]) & (pos[0] <= r[:, 1]) & (pos[1] >= r[:, 2]) & (pos[1] <= r[:, 3])
-    out = jnp.any(in_rect) if r.shape[0] else jnp.asarray(False)
+    inside = in_rect(r[:, 0], r[:, 1], r[:, 2], r[:, 3], pos[0], pos[1])
+    out = jnp.any(inside) if r.shape[0] else jnp.asarray(False)
     if occ.polys.shape[0]:
         polys = occ.polys.astype(pos.dtype)
         in_poly = jax.vmap(_in_polygon, in_axes=(0, None))(polys, pos)
