@@ -587,3 +587,43 @@ def test_jit_matches_unjitted():
             np.testing.assert_array_equal(x, y, err_msg=name)
     # Sanity: the scenario exercised fusion and adoption.
     assert (np.asarray(compiled.status) == CONFIRMED).sum() > 3
+
+
+# ---------------------------------------------------------------------------------------------
+# entry-level closed forms (shared with the fused Q kernel) against the matrix builders
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["paper", "metropolis"])
+def test_weights_from_degrees_batched_equals_matrix_builder(x64, kind):
+    """``W`` from degrees over a trailing batch axis (the fused kernel's ``[n, n, B]`` layout,
+    its element-wise row sum) equals ``consensus_weights`` of each batch member's graph, and
+    that equals the numpy reference; ``consensus_power`` is the matrix power."""
+    from references import numpy_qvalue as ref
+
+    from jaxmtt.consensus.graph import consensus_power, weights_from_degrees, within_range
+
+    rng = np.random.default_rng(5)
+    n, B, d_c = 4, 6, 12.0
+    pos = rng.uniform(0.0, 25.0, size=(B, n, 2))
+    px, py = jnp.asarray(pos[..., 0].T), jnp.asarray(pos[..., 1].T)  # [n, B]
+    dx, dy = px[:, None, :] - px[None, :, :], py[:, None, :] - py[None, :, :]
+    eye = jnp.eye(n, dtype=bool)[:, :, None]
+    adj = within_range(dx * dx + dy * dy, d_c) & ~eye
+    deg = jnp.sum(adj, axis=1).astype(px.dtype)
+
+    def row_sum(off):
+        return off[:, 0] + off[:, 1] + off[:, 2] + off[:, 3]
+
+    W = np.asarray(weights_from_degrees(adj, deg, eye, kind, row_sum=row_sum))
+    A = np.asarray(
+        consensus_power(jnp.asarray(W), 3, matmul=lambda w, a: jnp.einsum("ijb,jkb->ikb", w, a))
+    )
+    for b in range(B):
+        want = np.asarray(consensus_weights(proximity_graph(jnp.asarray(pos[b]), d_c), kind))
+        np.testing.assert_allclose(W[..., b], want, rtol=1e-15)
+        np.testing.assert_allclose(want, ref.weights(pos[b], d_c, kind), rtol=1e-15)
+        np.testing.assert_allclose(A[..., b], np.linalg.matrix_power(want, 3), rtol=1e-12)
+        np.testing.assert_allclose(np.asarray(consensus_power(jnp.asarray(want), 3)), A[..., b])
+    links = np.asarray(adj)[~np.eye(n, dtype=bool)]
+    assert links.any() and not links.all()  # some graphs neither empty nor complete

@@ -441,3 +441,23 @@ def test_trial_files_replay_and_figures_carry_the_trials_map(forest_trials):
     assert rows[0][:3] == ["base", 1, 1]
     np.testing.assert_allclose([float(v) for v in rows[0][3:]], first, rtol=1e-6)
     assert map_rows("base", 1, {k: v for k, v in arrays.items() if k != "map_circles"}) == []
+
+
+def test_fused_visible_equals_occluded_with_rects_and_polygons():
+    """The fused kernel's visibility (``in_rect``, ``edge_crossing`` on ``[T, B]`` entries)
+    equals ``occluded_batch`` (the same closed forms, vmapped) on rectangles, a non-convex
+    polygon padded by its last vertex, and circles."""
+    from jaxmtt.planning.fused import _visible
+
+    pts = _points(2)
+    notch = [[-8.0, -8.0], [8.0, -8.0], [8.0, 8.0], [0.0, 0.0], [-8.0, 8.0]]
+    occ = make_occlusion(
+        [[-1.0, 1.0, 8.0, 9.0], [10.0, 14.0, -6.0, -2.0]],
+        polygons=[notch, [[9.0, 9.0], [15.0, 9.0], [12.0, 14.0]]],
+        circles=CIRCLES[[0, 1]],
+    )
+    yx = jnp.asarray(pts[:, 0]).reshape(6, -1)
+    yy = jnp.asarray(pts[:, 1]).reshape(6, -1)
+    want = ~np.asarray(occluded_batch(occ, jnp.asarray(pts)))
+    np.testing.assert_array_equal(np.asarray(_visible(occ, yx, yy)).ravel(), want)
+    assert want.any() and not want.all()

@@ -69,3 +69,36 @@ def test_jitted_vmapped_mahalanobis_matches_unjitted():
     with jax.disable_jit():
         eager = jnp.stack([mahalanobis_sq(x[k], m[k], c[k]) for k in range(6)])
     np.testing.assert_allclose(np.asarray(jitted), np.asarray(eager), rtol=1e-5)
+
+
+def test_entrywise_sym4_forms_match_numpy(x64):
+    """The fused Q kernel's closed forms (entry-wise 4x4 inverse, trace of the inverse, 2x2
+    inverse, product) against ``np.linalg.inv``, on a batch of correlated SPD matrices."""
+    from jaxmtt.utils.linalg import (
+        Sym2,
+        inv_sym2,
+        inv_sym4,
+        matvec_sym4,
+        sym4_from_dense,
+        sym4_to_dense,
+        trace_inv_sym4,
+    )
+
+    rng = np.random.default_rng(11)
+    A = rng.normal(size=(6, 4, 4))
+    M = np.einsum("kij,klj->kil", A, A) + 0.1 * np.eye(4)
+    m = sym4_from_dense(jnp.asarray(M))
+    np.testing.assert_allclose(np.asarray(sym4_to_dense(m)), M, rtol=1e-15)
+    want = np.linalg.inv(M)
+    np.testing.assert_allclose(np.asarray(sym4_to_dense(inv_sym4(m))), want, rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(trace_inv_sym4(m)), np.trace(want, axis1=1, axis2=2))
+    v = rng.normal(size=(6, 4))
+    got = matvec_sym4(m, tuple(jnp.asarray(v[:, k]) for k in range(4)))
+    np.testing.assert_allclose(
+        np.stack([np.asarray(g) for g in got], -1), np.einsum("kij,kj->ki", M, v)
+    )
+    s = inv_sym2(Sym2(*(jnp.asarray(M[:, i, j]) for i, j in ((0, 0), (0, 1), (1, 1)))))
+    inv2 = np.linalg.inv(M[:, :2, :2])
+    np.testing.assert_allclose(np.asarray(s.a), inv2[:, 0, 0], rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(s.b), inv2[:, 0, 1], rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(s.d), inv2[:, 1, 1], rtol=1e-12)

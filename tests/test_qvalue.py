@@ -476,6 +476,48 @@ def test_base_velocity_matches_numpy(x64, sign):
                 assert moving == (search == "uncertain")
 
 
+@pytest.mark.parametrize("sign", ["toward", "paper"])
+def test_base_policy_entries_broadcast_equal_base_velocity(x64, sign):
+    """The fused kernel's base policy (``choose_track`` over the track axis of ``[n, T, B]``,
+    ``base_velocity_entries`` with the reciprocal) equals ``base_velocity`` per agent and
+    batch member (its division form) to rounding, and numpy's rule."""
+    from jaxmtt.planning.base_policy import base_velocity_entries, choose_track
+
+    rng = np.random.default_rng(8)
+    n, T, B, tau = 2, 5, 4, 1.0
+    v0, d0 = np.array([5.0, 3.0]), np.array([12.0, 4.0])
+    p = rng.uniform(-5, 5, size=(n, B, 2))
+    tracks = rng.uniform(-15, 15, size=(T, B, 2))
+    tracks[1, 0] = p[0, 0] + (0.3, -0.2)  # within v0 * tau: the no-overshoot speed
+    tracks[2, 1] = p[1, 1]  # on top of the track
+    traces = rng.uniform(0.1, 2.0, size=(T, B))
+    traces[1, 0] = traces[2, 1] = 0.01
+    valid = np.array([True, True, True, False, True])
+    dx = jnp.asarray(tracks[None, :, :, 0] - p[:, None, :, 0])  # [n, T, B]
+    dy = jnp.asarray(tracks[None, :, :, 1] - p[:, None, :, 1])
+    dist = jnp.sqrt(dx * dx + dy * dy)
+    traces_b = jnp.asarray(traces)[None]
+    eligible = jnp.asarray(valid)[None, :, None]
+    for search in ("uncertain", "none"):
+        pick, has = choose_track(dist, traces_b, eligible, d0[:, None, None], search, axis=1)
+        onehot = np.arange(T)[None, :, None] == np.asarray(pick)[:, None, :]
+        sdx = jnp.asarray(np.sum(np.where(onehot, dx, 0.0), axis=1))
+        sdy = jnp.asarray(np.sum(np.where(onehot, dy, 0.0), axis=1))
+        sd = jnp.sqrt(sdx * sdx + sdy * sdy)
+        vx, vy = base_velocity_entries(sdx, sdy, sd, has, jnp.asarray(v0)[:, None], tau, sign)
+        for i in range(n):
+            for b in range(B):
+                pos, trk, tr = p[i, b], tracks[:, b], traces[:, b]
+                kw = dict(v0=v0[i], d0=d0[i], period=tau, sign=sign, search=search)
+                args = (jnp.asarray(pos), jnp.asarray(trk), jnp.asarray(tr), jnp.asarray(valid))
+                want = np.asarray(base_velocity(*args, **kw))
+                got = np.array([vx[i, b], vy[i, b]])
+                np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14)
+                numpy_rule = ref.base_velocity(pos, trk, tr, valid, v0[i], d0[i], tau, sign, search)
+                np.testing.assert_allclose(want, numpy_rule, rtol=1e-12, atol=1e-12)
+    assert np.any(np.asarray(vx) != 0) and np.any(np.asarray(vx) == 0)
+
+
 def test_candidates_are_distinguished(x64):
     # the Q-values of the three candidates differ (the comparison above is not vacuous)
     q = numpy_q(make_scenario(comm_range=22.0))
