@@ -27,10 +27,11 @@ Two settings cover what the paper leaves open, the agent with nothing within ``d
 So with ``search = "uncertain"`` an agent never hovers while its picture holds a track.
 
 The rule is written once, as broadcastable entry-level functions that both :func:`base_velocity`
-(one agent, vmapped by the reference Q-value) and the planner's fused Q kernel
-(``jaxmtt.planning.fused``, every agent, track and batch member at once) call:
-:func:`choose_track` (which track), :func:`base_speed` (how fast, signed) and
-:func:`base_velocity_entries` (the velocity).
+(one agent; the closed loop, and vmapped by the reference Q-value) and the planner's fused Q
+kernel (``jaxmtt.planning.fused``, every agent, track and batch member at once) call:
+:func:`choose_track` (which track) and :func:`base_speed` (how fast, signed). The velocity is
+:func:`base_velocity_entries` in the kernel; :func:`base_velocity` rounds its unit vector its own
+way (see there), because published float32 results depend on both.
 """
 
 from __future__ import annotations
@@ -93,10 +94,10 @@ def base_velocity(
     dist = jnp.sqrt(jnp.sum(d * d, axis=-1))
     t_star, has = choose_track(dist, info_trace, eligible, d0, search)
     dist_t = dist[t_star]
-    vx, vy = base_velocity_entries(
-        d[t_star, 0], d[t_star, 1], dist_t, has, v0, period, sign, divide=True
-    )
-    return jnp.stack([vx, vy])
+    # the unit vector as one vector division (a rounding of its own, see base_velocity_entries)
+    direction = d[t_star] / jnp.where(dist_t > 0, dist_t, 1.0)
+    speed = base_speed(dist_t, v0, period, sign)
+    return jnp.where(has & (dist_t > 0), speed * direction, 0.0)
 
 
 def choose_track(
@@ -105,12 +106,14 @@ def choose_track(
     eligible: Bool[Array, "*lead T *batch"],
     d0: float | Float[Array, "..."],
     search: str,
-    axis: int = -1,
+    axis: int | None = None,
 ) -> tuple[Int[Array, "*lead *batch"], Bool[Array, "*lead *batch"]]:
     """The base policy's track (broadcasting over every axis but the track ``axis``).
 
     Among the eligible tracks within ``d0``, the one with the smallest ``tr(Omega)``; with none
     there, ``search = "uncertain"`` takes the eligible tracks anywhere, ``"none"`` none.
+    ``axis = None``: the arrays are ``[T]`` (one agent, :func:`base_velocity`; written as
+    whole-array reductions, the program the closed loop's published results were computed with).
 
     Returns:
         ``(index, has)``: the chosen track along ``axis`` and whether there is one.
@@ -120,7 +123,7 @@ def choose_track(
     """
     ok = eligible & (dist <= d0)
     if search == "uncertain":
-        ok = jnp.where(jnp.any(ok, axis=axis, keepdims=True), ok, eligible)
+        ok = jnp.where(jnp.any(ok, axis=axis, keepdims=axis is not None), ok, eligible)
     elif search != "none":
         raise ValueError(f"search = {search!r} is not allowed: choose one of {list(SEARCH)}")
     big = jnp.asarray(jnp.finfo(info_trace.dtype).max, info_trace.dtype)
@@ -148,26 +151,19 @@ def base_velocity_entries(
     v0: float | Float[Array, "..."],
     period: float,
     sign: str,
-    *,
-    divide: bool = False,
 ) -> tuple[Float[Array, "..."], Float[Array, "..."]]:
     """The base velocity toward the chosen track at ``(dx, dy)``, ``dist`` away (broadcasting).
 
     ``base_speed * (dx, dy) / dist``, zero where there is no track (``has`` false) or the agent
-    is on it. Two roundings of the unit vector, kept because published float32 results depend on
-    each: ``divide = True`` (:func:`base_velocity`, the closed loop's base policy):
-    ``speed * (dx / dist)``; ``divide = False`` (the fused Q kernel): ``speed * dx * (1 /
-    dist)``.
+    is on it, rounded as the fused Q kernel computes it: ``speed * dx * (1 / dist)``.
+    :func:`base_velocity` (the closed loop's base policy) divides the offset vector by ``dist``
+    instead, a rounding of its own; both are kept because published float32 results depend on
+    each (a test checks that they agree to rounding).
     """
     speed = base_speed(dist, v0, period, sign)
-    safe = jnp.where(dist > 0, dist, 1.0)
-    if divide:
-        vx, vy = speed * (dx / safe), speed * (dy / safe)
-    else:
-        inv = 1.0 / safe
-        vx, vy = speed * dx * inv, speed * dy * inv
+    inv = 1.0 / jnp.where(dist > 0, dist, 1.0)
     go = has & (dist > 0)
-    return jnp.where(go, vx, 0.0), jnp.where(go, vy, 0.0)
+    return jnp.where(go, speed * dx * inv, 0.0), jnp.where(go, speed * dy * inv, 0.0)
 
 
 def info_traces(table: TrackTable) -> Float[Array, " T"]:
