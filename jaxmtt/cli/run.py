@@ -273,7 +273,7 @@ def add_run_parser(subparsers) -> None:
         metavar="B",
         help="trials per compiled call, vmapped (default: 1); with several local JAX devices the "
         "batch is sharded over them and B must be a multiple of their number. Pays on "
-        "accelerators, not on CPU (see docs/results.md)",
+        "accelerators, not on CPU (measured in docs/design.md)",
     )
     p.add_argument(
         "--shard",

@@ -18,8 +18,9 @@ trial arrays do not depend on the backend, the number of workers or the batch si
 Batching (``batch > 1``): a chunk of ``B`` trials runs as one ``vmap``-ed call; with more than one
 local JAX device the batch axis is sharded over the devices (``jax.sharding``), so ``B`` must be a
 multiple of the device count. On a CPU batching does not pay for the planning policies (measured
-in ``docs/results.md``: ``vmap`` turns the planner's ``lax.cond`` and ``while_loop`` into
-computing every branch and iterating to the slowest batch member); it is meant for accelerators.
+in ``docs/design.md``, "Batching is for accelerators": ``vmap`` turns the planner's ``lax.cond``
+and ``while_loop`` into computing every branch and iterating to the slowest batch member); it is
+meant for accelerators.
 """
 
 from __future__ import annotations
