@@ -23,6 +23,7 @@ from jaxmtt.consensus import (
 )
 from jaxmtt.filters.jpda import gate_threshold
 from jaxmtt.models.motion import ncv_matrices
+from jaxmtt.search.map import SearchGrid, fuse_maps, look_map, return_lost, search_grid
 from jaxmtt.sensors.camera import CameraParams, measure
 from jaxmtt.tracks.management import empty_table
 from jaxmtt.tracks.tracker import tracker_step
@@ -47,6 +48,7 @@ class FleetParams(NamedTuple):
         F: Target transition matrix over one sensing step.
         Q: Target process noise over one sensing step.
         bounds: The map ``(x_min, x_max, y_min, y_max)`` (for the coverage pattern).
+        search: The undetected-target map's grid (``None`` without ``[search]`` cells).
     """
 
     cams: CameraParams
@@ -57,6 +59,7 @@ class FleetParams(NamedTuple):
     F: Float[Array, "4 4"]
     Q: Float[Array, "4 4"]
     bounds: Float[Array, "4"]
+    search: SearchGrid | None = None
 
 
 class FleetState(NamedTuple):
@@ -67,12 +70,14 @@ class FleetState(NamedTuple):
         tables: Post-consensus track tables, stacked ``[n]``.
         next_label: Per-agent label counters ``[n]``.
         control: Velocities commanded for the current epoch ``[n, 2]``.
+        search: Every agent's undetected-target map ``[n, Gy, Gx]`` (``None`` without one).
     """
 
     agents: AgentState
     tables: TrackTable
     next_label: Int[Array, " n"]
     control: Float[Array, "n 2"]
+    search: Float[Array, "n Gy Gx"] | None = None
 
 
 #: A policy maps ``(key, fleet_state, params)`` to velocities ``[n, 2]``.
@@ -110,6 +115,9 @@ def fleet_params(
         )
     if map_circles is not None:
         occ = with_circles(occ, map_circles)
+    occ = OcclusionMap(
+        occ.rects.astype(dtype), occ.polys.astype(dtype), jnp.asarray(occ.circles, dtype)
+    )
     return FleetParams(
         cams=CameraParams(
             fov=jnp.asarray([a.sensor.fov for a in agents], dtype),
@@ -119,12 +127,11 @@ def fleet_params(
         v_max=jnp.asarray([a.v_max for a in agents], dtype),
         v0=jnp.asarray([a.v0 for a in agents], dtype),
         d0=jnp.asarray([a.base_radius for a in agents], dtype),
-        occ=OcclusionMap(
-            occ.rects.astype(dtype), occ.polys.astype(dtype), jnp.asarray(occ.circles, dtype)
-        ),
+        occ=occ,
         F=jnp.asarray(F, dtype),
         Q=jnp.asarray(Q, dtype),
         bounds=jnp.asarray([*scenario.map.x_range, *scenario.map.y_range], dtype),
+        search=search_grid(scenario, occ, dtype),
     )
 
 
@@ -136,11 +143,18 @@ def initial_state(scenario: Scenario, dtype=jnp.float32) -> FleetState:
     tables = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *a.shape)), one)
     starts = jnp.asarray([a.start for a in scenario.agents], dtype)
     agents = AgentState(pos=starts, theta=jnp.zeros((n,), dtype), vel=jnp.zeros((n, 2), dtype))
+    sc = scenario.search
+    maps = None
+    if sc.enabled:
+        prior = scenario.num_targets if sc.prior_targets is None else sc.prior_targets
+        cells = sc.cells_x * sc.cells_y
+        maps = jnp.full((n, sc.cells_y, sc.cells_x), jnp.asarray(prior, dtype) / cells, dtype)
     return FleetState(
         agents=agents,
         tables=tables,
         next_label=jnp.zeros((n,), jnp.int32),
         control=jnp.zeros((n, 2), dtype),
+        search=maps,
     )
 
 
@@ -157,7 +171,8 @@ def observe_track_fuse(
     Q: Float[Array, "4 4"],
     *,
     time: Float[Array, ""] | None = None,
-) -> tuple[TrackTable, Int[Array, " n"]]:
+    maps: Float[Array, "n Gy Gx"] | None = None,
+) -> tuple[TrackTable, Int[Array, " n"], Float[Array, "n Gy Gx"] | None]:
     """One scan of the whole fleet: every camera measures, every tracker steps, then consensus.
 
     The one implementation of "sense, track, fuse" shared by the closed loop (``F, Q`` over a
@@ -182,9 +197,14 @@ def observe_track_fuse(
         F: Target transition matrix of the tracker's prediction.
         Q: Target process noise of the tracker's prediction.
         time: Time of the scan (s), for the communication faults; ``None``: no faults.
+        maps: Every agent's undetected-target map (``params.search`` is its grid), or
+            ``None``: each camera's look updates its agent's map, a deleted confirmed track
+            returns its target to it (``search.lost``), and the maps are fused with the
+            tracks over the same links (``search.fusion``; ``docs/search.md``).
 
     Returns:
-        ``(tables, next_label)`` after the trackers and the consensus.
+        ``(tables, next_label, maps)`` after the trackers and the consensus (``maps`` None
+        when none was given).
     """
     n = agent_pos.shape[0]
     sim, tr, cs = scenario.sim, scenario.tracker, scenario.consensus
@@ -199,9 +219,13 @@ def observe_track_fuse(
         ),
         in_axes=(0, 0, None, None, 0),
     )(jax.random.split(key, n), agent_pos, target_pos, target_visible, params.cams)
+    before = tables
     tables, next_label, _ = jax.vmap(
         partial(tracker_step, n_agents=n, cfg=tr), in_axes=(0, 0, 0, 0, 0, None, None, None)
     )(tables, next_label, scans, agent_pos, params.cams, params.occ, F, Q, agent_id=jnp.arange(n))
+    grid = params.search
+    if maps is not None:
+        maps = jax.vmap(look_map, in_axes=(0, None, 0, 0))(maps, grid, agent_pos, params.cams.fov)
     if cs.iterations > 0:
         active, links, capacity = None, None, 0
         if time is not None and cs.faults:
@@ -225,4 +249,15 @@ def observe_track_fuse(
             max_tracks_per_message=capacity,
             max_neighbours=cs.max_neighbours,
         )
-    return tables, next_label
+        if maps is not None:
+            maps = fuse_maps(
+                maps,
+                adj,
+                iterations=cs.iterations,
+                rule=scenario.search.fusion,
+                weights=cs.weights,
+                links=links,
+            )
+    if maps is not None and scenario.search.lost == "return":
+        maps = jax.vmap(return_lost, in_axes=(0, None, 0, 0))(maps, grid, before, tables)
+    return tables, next_label, maps

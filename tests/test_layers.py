@@ -25,6 +25,7 @@ LAYER = {
     "filters": 2,
     "tracks": 3,
     "consensus": 3,
+    "search": 3,
     "metrics": 3,
     "fleet": 4,
     "planning": 5,

@@ -82,7 +82,9 @@ from jaxmtt.config.sections import (
     TRACKER_FIDELITY_REFUSAL,
     AgentConfig,
     ConsensusConfig,
+    SEARCH_DEFAULTS,
     PlannerConfig,
+    SearchConfig,
     SensorConfig,
     SimConfig,
     TrackerConfig,
@@ -107,6 +109,7 @@ TABLES = {
     "[tracker]": TrackerConfig,
     "[consensus]": ConsensusConfig,
     "[planner]": PlannerConfig,
+    "[search]": SearchConfig,
 }
 
 

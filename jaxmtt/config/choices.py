@@ -26,6 +26,10 @@ __all__ = [
     "ROLLOUT_ALPHA",
     "ROLLOUT_FUSION",
     "SEARCH",
+    "SEARCH_BIRTHS",
+    "SEARCH_FUSION",
+    "SEARCH_LOST",
+    "SEARCH_REWARDS",
     "TERMINALS",
     "TRUTH_KINDS",
 ]
@@ -52,8 +56,17 @@ FIDELITIES = ("information", "tracker")
 DE_STRATEGIES = ("rand1bin", "best1bin")
 #: ``planner.base_policy_sign``: toward the chosen track, or the paper's printed sign.
 BASE_POLICY_SIGNS = ("toward", "paper")
-#: ``planner.search``: the base policy with no track within ``d0``.
-SEARCH = ("uncertain", "none")
+#: ``planner.search``: the base policy with no track within ``d0`` (``"map"``: toward the most
+#: detectable mass of the undetected-target map, ``[search]``).
+SEARCH = ("uncertain", "none", "map")
+#: ``search.births``: where the undetected-target map's births happen.
+SEARCH_BIRTHS = ("uniform", "border")
+#: ``search.fusion``: how neighbours' undetected-target maps are fused.
+SEARCH_FUSION = ("min", "geometric")
+#: ``search.lost``: what a deleted confirmed track leaves in its agent's map.
+SEARCH_LOST = ("return", "drop")
+#: ``planner.search_reward``: the planner's search term.
+SEARCH_REWARDS = ("none", "gospa")
 #: ``planner.coverage``: the closed loop's base policy with no track at all.
 COVERAGE = ("hover", "bounce")
 #: ``planner.terminal``: the Q-value's terminal cost.

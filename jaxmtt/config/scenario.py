@@ -18,7 +18,9 @@ from jaxmtt.config.sections import (
     COMMS_FAULT_DEFAULTS,
     AgentConfig,
     ConsensusConfig,
+    SEARCH_DEFAULTS,
     PlannerConfig,
+    SearchConfig,
     SimConfig,
     TrackerConfig,
 )
@@ -30,7 +32,8 @@ __all__ = ["HASH_NEUTRAL_DEFAULTS", "Scenario"]
 HASH_NEUTRAL_DEFAULTS = {
     "consensus": {**COMMS_FAULT_DEFAULTS, "max_neighbours": 0},
     "tracker": {"meas_overflow": "error"},
-    "planner": {"local_agents": 0},
+    "planner": {"local_agents": 0, "search_reward": "none", "search_cutoff": 40.0},
+    "search": SEARCH_DEFAULTS,
 }
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\Z")
@@ -62,6 +65,7 @@ class Scenario:
         planner: Rollout planner.
         target_sigma_a: Acceleration noise of the trackers' NCV motion model (m/s^2), in
             (0, 1e3].
+        search: The undetected-target map (none by default).
     """
 
     name: str
@@ -73,6 +77,7 @@ class Scenario:
     consensus: ConsensusConfig
     planner: PlannerConfig
     target_sigma_a: float = 1.0
+    search: SearchConfig = SearchConfig()
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
@@ -89,6 +94,7 @@ class Scenario:
             ("tracker", TrackerConfig),
             ("consensus", ConsensusConfig),
             ("planner", PlannerConfig),
+            ("search", SearchConfig),
         ):
             if not isinstance(getattr(self, key), cls):
                 raise ConfigError("", key, f" must be a {cls.__name__}, got {getattr(self, key)!r}")
@@ -180,6 +186,19 @@ class Scenario:
                     f" = {agent} is not an agent: allowed 0 to {len(agents) - 1} (the scenario "
                     f"has {len(agents)} agents)",
                 )
+        if not self.search.enabled:
+            for key, value, what in (
+                ("search", pl.search, "map"),
+                ("search_reward", pl.search_reward, "gospa"),
+            ):
+                if value == what:
+                    raise ConfigError(
+                        "",
+                        ("planner", key),
+                        f' = "{what}" needs the undetected-target map: set search.cells_x and '
+                        "search.cells_y (allowed without the map: "
+                        + ('"uncertain" or "none")' if key == "search" else '"none")'),
+                    )
         if tr.max_tracks < n:
             raise ConfigError(
                 "",
@@ -217,6 +236,7 @@ class Scenario:
             "tracker": self.tracker.to_dict(),
             "consensus": self.consensus.to_dict(),
             "planner": self.planner.to_dict(),
+            "search": self.search.to_dict(),
         }
 
     def config_hash(self) -> str:
@@ -234,6 +254,8 @@ class Scenario:
             for k, default in defaults.items():
                 if getattr(getattr(self, section), k) == default:
                     d[section].pop(k)
+        if not d["search"]:  # every [search] default popped: the hash of before the map
+            d.pop("search")
         if self.truth.kind == "replay":
             d["truth"].pop("replay_file")
         text = json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)

@@ -43,6 +43,10 @@ from jaxmtt.config.choices import (
     ROLLOUT_ALPHA,
     ROLLOUT_FUSION,
     SEARCH,
+    SEARCH_BIRTHS,
+    SEARCH_FUSION,
+    SEARCH_LOST,
+    SEARCH_REWARDS,
     TERMINALS,
 )
 from jaxmtt.config.errors import ConfigError, show_value
@@ -56,6 +60,8 @@ __all__ = [
     "AgentConfig",
     "ConsensusConfig",
     "PlannerConfig",
+    "SEARCH_DEFAULTS",
+    "SearchConfig",
     "SensorConfig",
     "SimConfig",
     "TrackerConfig",
@@ -471,6 +477,119 @@ class ConsensusConfig:
         )
 
 
+#: Cells of the undetected-target map per axis, at most (``search.cells_x``, ``cells_y``).
+SEARCH_CELLS_MAX = 512
+#: Half-width (cells) of the planner's window of the map, at most.
+SEARCH_PLAN_CELLS_MAX = 32
+
+
+@section("search")
+class SearchConfig:
+    """The undetected-target map (search and track, ``docs/search.md``).
+
+    Each agent holds an intensity ``lambda`` of the targets nobody has detected on a grid of
+    ``cells_x * cells_y`` cells over the map (``cells_x = 0``, the default: no map, the
+    scenario runs as before). Every sensing step the map is predicted (diffusion and births),
+    every camera's look multiplies a cell by ``1 - p_d * seen`` (``tracker.p_d``; ``seen``: the
+    fraction of the cell inside the field of view times the fraction not occluded), and
+    neighbours fuse their maps with the tracks. The planner's search term and the base
+    policy's ``planner.search = "map"`` read it.
+    """
+
+    cells_x: int = setting(
+        0,
+        doc="Cells along x (0: no map). The cell is ``(x_max - x_min) / cells_x`` wide: static "
+        "(it fixes the map's shape), with ``cells_y``.",
+        lo=0,
+        hi=SEARCH_CELLS_MAX,
+    )
+    cells_y: int = setting(
+        0,
+        doc="Cells along y (0 with ``cells_x = 0``).",
+        lo=0,
+        hi=SEARCH_CELLS_MAX,
+    )
+    prior_targets: float | None = setting(
+        None,
+        kind="float",
+        optional=True,
+        doc="Expected number of targets nobody has detected at t = 0, spread uniformly over the "
+        "map. ``None``: the scenario's number of targets.",
+        lo=0.0,
+        hi=1e6,
+    )
+    birth_rate: float = setting(
+        0.0,
+        doc="Expected targets born per second (the map gains ``birth_rate * dt`` per sensing "
+        "step, spread over the cells of ``births``).",
+        lo=0.0,
+        hi=1e6,
+    )
+    births: str = setting(
+        "uniform",
+        doc='Where births happen: ``"uniform"`` over the map or on the ``"border"`` cells.',
+        choices=SEARCH_BIRTHS,
+    )
+    diffusion: float = setting(
+        5.0,
+        doc="Diffusion coefficient ``D`` (m^2/s) of the prediction: per sensing step each cell "
+        "gives ``D dt / w^2`` of its mass to each neighbour along an axis of cell width ``w`` "
+        "(the variance of a random walk, ``2 D dt`` per axis; reflected at the map's borders, "
+        "so the mass is kept). At most 0.25 per neighbour: larger values are clipped.",
+        lo=0.0,
+        hi=1e6,
+    )
+    fusion: str = setting(
+        "min",
+        doc='How an agent fuses its neighbours\' maps in each consensus iteration: ``"min"`` '
+        '(cellwise minimum: a cell anyone has looked at is low) or ``"geometric"`` (the '
+        "consensus weights' average of ``log lambda``, the KLA of Poisson intensities).",
+        choices=SEARCH_FUSION,
+    )
+    lost: str = setting(
+        "return",
+        doc='A deleted confirmed track: ``"return"`` puts its target back in the map (one '
+        'target in the cell of its last estimate) or ``"drop"``.',
+        choices=SEARCH_LOST,
+    )
+    plan_cells: int = setting(
+        4,
+        doc="Half-width (cells) of the window of the map the planner imagines around each "
+        "planning agent: ``(2 plan_cells + 1)^2`` cells per agent (static).",
+        lo=0,
+        hi=SEARCH_PLAN_CELLS_MAX,
+    )
+
+    def _check(self) -> None:
+        o = "search"
+        if (self.cells_x == 0) != (self.cells_y == 0):
+            raise ConfigError(
+                o,
+                "cells_y" if self.cells_x else "cells_x",
+                f" = 0 while the other axis has {self.cells_x or self.cells_y} cells: allowed "
+                "both 0 (no map) or both >= 1",
+            )
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the scenario has an undetected-target map."""
+        return self.cells_x > 0
+
+
+#: Every ``[search]`` default (a scenario at these values hashes as before the map existed).
+SEARCH_DEFAULTS = {
+    "cells_x": 0,
+    "cells_y": 0,
+    "prior_targets": None,
+    "birth_rate": 0.0,
+    "births": "uniform",
+    "diffusion": 5.0,
+    "fusion": "min",
+    "lost": "return",
+    "plan_cells": 4,
+}
+
+
 @section("planner")
 class PlannerConfig:
     """Rollout planner settings (the planner itself lives in :mod:`jaxmtt.planning`)."""
@@ -526,8 +645,11 @@ class PlannerConfig:
     search: str = setting(
         "uncertain",
         doc='Base policy with no track within ``d0``: ``"uncertain"`` (fly toward the most '
-        'uncertain track anywhere in the agent\'s picture) or ``"none"`` (hover).',
+        'uncertain track anywhere in the agent\'s picture), ``"none"`` (hover) or ``"map"`` '
+        "(toward the most detectable mass of the agent's undetected-target map per period of "
+        'flight, ``[search]``; with no mass, as ``"uncertain"``; ``docs/search.md``).',
         choices=SEARCH,
+        allows='"uncertain", "none" or "map" ("map" needs the map: search.cells_x > 0)',
     )
     coverage: str = setting(
         "hover",
@@ -588,6 +710,23 @@ class PlannerConfig:
         "the planning agent: a local belief for large fleets, docs/planning.md).",
         choices=BELIEF_SELECT,
     )
+    search_reward: str = setting(
+        "none",
+        doc='The planner\'s search term: ``"none"`` or ``"gospa"`` (every imagined step adds '
+        "``-(c^2 / 2) * sum_cells lambda``, GOSPA's cost of the targets nobody has detected, with "
+        "``c = search_cutoff``; the imagined cameras update the map along the rollout; "
+        "``docs/search.md``).",
+        choices=SEARCH_REWARDS,
+        allows='"none" or "gospa" ("gospa" needs the map: search.cells_x > 0)',
+    )
+    search_cutoff: float = setting(
+        40.0,
+        doc="GOSPA cut-off ``c`` (m) of the search term: a target nobody has detected costs "
+        "``c^2 / 2`` per imagined step (the OSPA/GOSPA cut-off of the reports, 40 m).",
+        lo=0.0,
+        lo_open=True,
+        hi=LENGTH_MAX,
+    )
     local_agents: int = setting(
         0,
         doc="The fleet an agent imagines in its rollout (agent-by-agent and greedy): ``0`` "
@@ -609,6 +748,13 @@ class PlannerConfig:
                 f" = {self.population} times samples = {self.samples} is "
                 f"{self.population * self.samples} imagined rollouts per Q-value call: allowed at "
                 f"most {ROLLOUTS_MAX}",
+            )
+        if self.search_reward != "none" and self.fidelity == "tracker":
+            raise ConfigError(
+                o,
+                "search_reward",
+                f" = {self.search_reward!r} needs fidelity = 'information' (allowed with "
+                "fidelity = 'tracker': 'none')",
             )
         if self.rollout_fusion == "central" and self.fidelity == "tracker":
             raise ConfigError(

@@ -45,6 +45,7 @@ from jaxmtt.config.sections import (
     AgentConfig,
     ConsensusConfig,
     PlannerConfig,
+    SearchConfig,
     SensorConfig,
     SimConfig,
     TrackerConfig,
@@ -311,6 +312,7 @@ _SECTIONS: dict[str, type] = {
     "tracker": TrackerConfig,
     "consensus": ConsensusConfig,
     "planner": PlannerConfig,
+    "search": SearchConfig,
 }
 _TOP = _Table(
     {

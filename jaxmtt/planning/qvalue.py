@@ -314,7 +314,7 @@ def rollout_tracker(
         pos = pos + h * act
         y = traj[k + 1, :, :2]
         vis = belief.valid & ~occluded_batch(params.occ, y)
-        tables, next_label = observe_track_fuse(
+        tables, next_label, _ = observe_track_fuse(
             kk, tables, next_label, pos, y, vis, params, scenario, F, Q
         )
         omega = jax.vmap(jax.vmap(psd_inv))(tables.cov)

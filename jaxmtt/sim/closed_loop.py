@@ -41,6 +41,7 @@ from jaxmtt.fleet import (
 )
 from jaxmtt.metrics.ospa import ospa
 from jaxmtt.models.motion import agent_step
+from jaxmtt.search.map import predict_map
 from jaxmtt.types import CONFIRMED, TrackTable, Truth
 from jaxmtt.world.forest import forest_circles, forest_key
 from jaxmtt.world.occlusion import occluded_batch
@@ -67,7 +68,11 @@ class TrialResult(NamedTuple):
         map_circles: The trial's random circles ``[C, 3]``, rows ``(x, y, r)`` with ``r = 0``
             for unused slots, for a scenario with a ``map.forest`` (drawn from the trial's key,
             :func:`jaxmtt.world.forest.forest_key`); ``None`` (and no such array in the trial
-            file) otherwise.
+            file) otherwise.        search_mass: With an undetected-target map (``[search]``), every agent's expected
+            number of undetected targets ``sum_cells lambda`` at the end of each epoch
+            ``[E, n]``; ``None`` (no such array in the trial file) otherwise.
+        search_map: With a map, the cellwise minimum over the agents of ``lambda`` at the
+            end of each epoch ``[E, Gy, Gx]`` (row = y cell); ``None`` otherwise.
     """
 
     truth: Truth
@@ -79,6 +84,8 @@ class TrialResult(NamedTuple):
     ospa_fleet: Float[Array, " E"]
     n_confirmed: Int[Array, "E n"]
     map_circles: Float[Array, "C 3"] | None = None
+    search_mass: Float[Array, "E n"] | None = None
+    search_map: Float[Array, "E Gy Gx"] | None = None
 
 
 def sensing_step(
@@ -100,7 +107,10 @@ def sensing_step(
         state.agents, state.control, params.v_max, scenario.sim.dt
     )
     visible = target_exists & ~occluded_batch(params.occ, target_pos)
-    tables, next_label = observe_track_fuse(
+    maps = state.search
+    if maps is not None:
+        maps = jax.vmap(predict_map, in_axes=(0, None, None))(maps, params.search, scenario.sim.dt)
+    tables, next_label, maps = observe_track_fuse(
         key,
         state.tables,
         state.next_label,
@@ -112,8 +122,9 @@ def sensing_step(
         params.F,
         params.Q,
         time=time,
+        maps=maps,
     )
-    return state._replace(agents=agents, tables=tables, next_label=next_label)
+    return state._replace(agents=agents, tables=tables, next_label=next_label, search=maps)
 
 
 def fleet_ospa(
@@ -191,12 +202,15 @@ def simulate(
         control_used = state.control
         state = state._replace(control=policy(k_policy, state, params).astype(dtype))
         n_conf = jnp.sum(state.tables.status == CONFIRMED, axis=-1)
-        return state, (pos, theta, control_used, state.tables, score, n_conf)
+        maps = state.search
+        mass = None if maps is None else (jnp.sum(maps, axis=(1, 2)), jnp.min(maps, axis=0))
+        return state, (pos, theta, control_used, state.tables, score, n_conf, mass)
 
     # Epoch 0 starts hovering: nothing is known yet, so the policy has no track to go to.
-    _, (pos, theta, control, tables, score, n_conf) = jax.lax.scan(
+    _, (pos, theta, control, tables, score, n_conf, mass) = jax.lax.scan(
         epoch, state0, (jnp.arange(sim.epochs), jax.random.split(key, sim.epochs))
     )
+    search_mass, search_map = (None, None) if mass is None else mass
     n = len(scenario.agents)
     agent_pos = jnp.concatenate([state0.agents.pos[None], pos.reshape(n_steps, n, 2)], axis=0)
     agent_theta = jnp.concatenate([state0.agents.theta[None], theta.reshape(n_steps, n)], axis=0)
@@ -210,6 +224,8 @@ def simulate(
         ospa_fleet=jnp.mean(score, axis=-1),
         n_confirmed=n_conf,
         map_circles=circles,
+        search_mass=search_mass,
+        search_map=search_map,
     )
 
 
@@ -287,4 +303,7 @@ def named_arrays(res: Any) -> dict[str, Any]:
         out[f"tracks_{name}"] = arr
     if getattr(res, "map_circles", None) is not None:  # a forest scenario: the trial's map
         out["map_circles"] = res.map_circles
+    for name in ("search_mass", "search_map"):  # an undetected-target map ([search])
+        if getattr(res, name, None) is not None:
+            out[name] = getattr(res, name)
     return out

@@ -55,7 +55,9 @@ def state_at(result: Mapping[str, np.ndarray] | Any, epoch: int) -> FleetState:
         The :class:`~jaxmtt.fleet.FleetState`: agent positions and headings at the epoch's last
         sensing instant, velocities and ``control`` = the command of that epoch, the stored
         post-consensus track tables. ``next_label`` (not stored) is a counter past every label
-        the fleet holds (labels are ``counter * n + agent``); decisions do not read it.
+        the fleet holds (labels are ``counter * n + agent``); decisions do not read it. With
+        an undetected-target map, every agent gets the fleet's cellwise minimum of the maps
+        (``search_map``: a trial file does not keep each agent's map).
 
     Raises:
         ValueError: ``epoch`` out of range, or arrays that are not a trial's.
@@ -83,7 +85,13 @@ def state_at(result: Mapping[str, np.ndarray] | Any, epoch: int) -> FleetState:
     n = tables.label.shape[0]
     counter = jnp.maximum(jnp.max(tables.label), -1) // n + 1  # label = counter * n + agent
     next_label = jnp.full((n,), counter, jnp.int32)
-    return FleetState(agents=agents, tables=tables, next_label=next_label, control=control)
+    maps = None
+    if "search_map" in a:  # the file keeps the fleet's cellwise minimum, not each agent's map
+        fleet_min = jnp.asarray(a["search_map"][e], dtype)
+        maps = jnp.broadcast_to(fleet_min, (n, *fleet_min.shape))
+    return FleetState(
+        agents=agents, tables=tables, next_label=next_label, control=control, search=maps
+    )
 
 
 def trial_params(scenario: Scenario, result: Mapping[str, np.ndarray] | Any, dtype=None):
