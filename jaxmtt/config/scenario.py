@@ -16,9 +16,9 @@ from jaxmtt.config.errors import ConfigError, FieldPath, as_path, show_value
 from jaxmtt.config.map_truth import MapConfig, TruthConfig
 from jaxmtt.config.sections import (
     COMMS_FAULT_DEFAULTS,
+    SEARCH_DEFAULTS,
     AgentConfig,
     ConsensusConfig,
-    SEARCH_DEFAULTS,
     PlannerConfig,
     SearchConfig,
     SimConfig,

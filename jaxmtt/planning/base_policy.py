@@ -26,6 +26,12 @@ Two settings cover what the paper leaves open, the agent with nothing within ``d
 
 So with ``search = "uncertain"`` an agent never hovers while its picture holds a track.
 
+``search = "map"`` (with the undetected-target map of ``[search]``, ``docs/search.md``): with no
+track within ``d0``, fly toward the cell of the agent's map with the most detectable mass per
+period of flight, ``lambda_c * open_c / (1 + d_c / (v0 tau))`` (:func:`choose_cell`), and, where
+the map holds no detectable mass, as ``"uncertain"``. The rollouts imagine the same rule on
+their window of the map.
+
 The rule is written once, as broadcastable entry-level functions that both :func:`base_velocity`
 (one agent; the closed loop, and vmapped by the reference Q-value) and the planner's fused Q
 kernel (``jaxmtt.planning.fused``, every agent, track and batch member at once) call:
@@ -129,6 +135,54 @@ def choose_track(
     return jnp.argmin(jnp.where(ok, info_trace, big), axis=axis), jnp.any(ok, axis=axis)
 
 
+def choose_cell(
+    dx: Float[Array, "*lead C *batch"],
+    dy: Float[Array, "*lead C *batch"],
+    detectable: Float[Array, "*lead C *batch"],
+    v0: float | Float[Array, "..."],
+    period: float,
+    axis: int | None = None,
+) -> tuple[Int[Array, "*lead *batch"], Bool[Array, "*lead *batch"]]:
+    """The map cell the base policy flies to (broadcasting over every axis but ``axis``).
+
+    The largest ``detectable / (1 + d / (v0 period))``: the detectable mass (``lambda * open``)
+    per control period of flight to the cell centre ``d = |(dx, dy)|`` away (ties: the lower
+    index). ``has``: some cell holds detectable mass.
+    """
+    dist = jnp.sqrt(dx * dx + dy * dy)
+    score = detectable / (1.0 + dist / (v0 * period))
+    return jnp.argmax(score, axis=axis), jnp.max(score, axis=axis) > 0
+
+
+def map_target_offset(
+    agent_pos: Float[Array, "2"],
+    track_pos: Float[Array, "T 2"],
+    info_trace: Float[Array, " T"],
+    eligible: Bool[Array, " T"],
+    cell_x: Float[Array, " C"],
+    cell_y: Float[Array, " C"],
+    detectable: Float[Array, " C"],
+    *,
+    v0: float | Float[Array, ""],
+    d0: float | Float[Array, ""],
+    period: float,
+) -> tuple[Float[Array, ""], Float[Array, ""], Bool[Array, ""]]:
+    """``search = "map"`` for one agent: the offset ``(dx, dy)`` to fly along and ``has``.
+
+    A track within ``d0`` (the most uncertain), else the cell of :func:`choose_cell`, else the
+    most uncertain track anywhere.
+    """
+    d = track_pos - agent_pos
+    dist = jnp.sqrt(jnp.sum(d * d, axis=-1))
+    t_near, has_near = choose_track(dist, info_trace, eligible, d0, "none")
+    t_any, has_any = choose_track(dist, info_trace, eligible, d0, "uncertain")
+    cdx, cdy = cell_x - agent_pos[0], cell_y - agent_pos[1]
+    c, has_cell = choose_cell(cdx, cdy, detectable, v0, period)
+    dx = jnp.where(has_near, d[t_near, 0], jnp.where(has_cell, cdx[c], d[t_any, 0]))
+    dy = jnp.where(has_near, d[t_near, 1], jnp.where(has_cell, cdy[c], d[t_any, 1]))
+    return dx, dy, has_near | has_cell | has_any
+
+
 def base_speed(
     dist: Float[Array, "..."], v0: float | Float[Array, "..."], period: float, sign: str
 ) -> Float[Array, "..."]:
@@ -210,8 +264,29 @@ def base_policy(
     period: float,
     sign: str = "toward",
     search: str = "uncertain",
+    cells: tuple[Array, Array, Array] | None = None,
 ) -> Float[Array, "2"]:
-    """:func:`base_velocity` on an agent's (post-consensus) track table."""
+    """:func:`base_velocity` on an agent's (post-consensus) track table.
+
+    ``search = "map"`` needs ``cells = (cell_x, cell_y, detectable)`` of the agent's map
+    (:func:`map_target_offset`); without ``cells`` it is ``"uncertain"``.
+    """
+    if search == "map":
+        if cells is None:
+            search = "uncertain"
+        else:
+            dx, dy, has = map_target_offset(
+                agent_pos,
+                table.mean[:, :2],
+                info_traces(table),
+                table.status == CONFIRMED,
+                *cells,
+                v0=v0,
+                d0=d0,
+                period=period,
+            )
+            dist = jnp.sqrt(dx * dx + dy * dy)
+            return jnp.stack(base_velocity_entries(dx, dy, dist, has, v0, period, sign))
     return base_velocity(
         agent_pos,
         table.mean[:, :2],

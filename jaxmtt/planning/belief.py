@@ -17,6 +17,7 @@ if TYPE_CHECKING:
 
     from jaxmtt.config import Scenario
     from jaxmtt.fleet import FleetParams
+    from jaxmtt.search.map import PlanWindow
 
 
 class Belief(NamedTuple):
@@ -40,11 +41,15 @@ class PlanInputs(NamedTuple):
         belief: The planning belief (Gaussian tracks).
         agent_pos: Current agent positions ``[n, 2]``.
         params: Fleet and world parameters.
+        window: The cells of the planning agent's undetected-target map that the rollout
+            imagines (:func:`jaxmtt.search.map.plan_window`), or ``None``: no map (the
+            search term and ``planner.search = "map"`` need it).
     """
 
     belief: Belief
     agent_pos: Float[Array, "n 2"]
     params: FleetParams
+    window: PlanWindow | None = None
 
 
 def belief_from_table(table: TrackTable) -> Belief:

@@ -24,9 +24,15 @@ import numpy as np
 
 from jaxmtt.consensus.graph import consensus_power, weights_from_degrees, within_range
 from jaxmtt.models.motion import ncv_predict_cov_entries, ncv_predict_mean_entries, speed_scale
-from jaxmtt.planning.base_policy import base_velocity_entries, choose_track
+from jaxmtt.planning.base_policy import base_velocity_entries, choose_cell, choose_track
 from jaxmtt.planning.belief import rollout_steps, step_model
-from jaxmtt.planning.rollout_model import mwtp_penalty, rollout_params
+from jaxmtt.planning.rollout_model import (
+    mwtp_penalty,
+    rollout_params,
+    search_reward,
+    search_window,
+)
+from jaxmtt.search.map import look_cells
 from jaxmtt.sensors.camera import fov_entries, noise_inv_entries
 from jaxmtt.utils.linalg import (
     Mat2,
@@ -143,23 +149,60 @@ def _setup(trajs, inputs, acts, scenario):
     return px, py, (ux, uy, planned), ys
 
 
-def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl):
+def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl, cells=None):
     """Base policy of every agent on track positions/information traces ``[n or 1, T, B]``.
 
     The rule is :mod:`jaxmtt.planning.base_policy`'s (:func:`choose_track` over the track axis,
-    :func:`base_velocity_entries`); here only the layout: the chosen track's offset picked by a
-    one-hot sum.
+    :func:`choose_cell` over the window's cells ``cells = (cx [C, 1], cy [C, 1], detectable
+    [C, B])`` for ``planner.search = "map"``, :func:`base_velocity_entries`); here only the
+    layout: the chosen track's (cell's) offset picked by a one-hot sum.
     """
-    T = tr_om.shape[1]
     d0 = params.d0[:, None, None]
     dx, dy = mx - px[:, None, :], my - py[:, None, :]
     dist = jnp.sqrt(dx * dx + dy * dy)
-    pick, has = choose_track(dist, tr_om, valid, d0, pl.search, axis=1)  # [n, B]
-    onehot = jnp.arange(T)[None, :, None] == pick[:, None, :]
-    sdx = jnp.sum(jnp.where(onehot, dx, 0.0), axis=1)
-    sdy = jnp.sum(jnp.where(onehot, dy, 0.0), axis=1)
+    if pl.search != "map":
+        pick, has = choose_track(dist, tr_om, valid, d0, pl.search, axis=1)  # [n, B]
+        sdx, sdy = _pick(dx, pick), _pick(dy, pick)
+    else:
+        near, has_near = choose_track(dist, tr_om, valid, d0, "none", axis=1)
+        anyt, has_any = choose_track(dist, tr_om, valid, d0, "uncertain", axis=1)
+        cx, cy, det = cells
+        cdx, cdy = cx[None] - px[:, None, :], cy[None] - py[:, None, :]  # [n, C, B]
+        c, has_cell = choose_cell(cdx, cdy, det[None], params.v0[:, None, None], tau, axis=1)
+        sdx = jnp.where(
+            has_near, _pick(dx, near), jnp.where(has_cell, _pick(cdx, c), _pick(dx, anyt))
+        )
+        sdy = jnp.where(
+            has_near, _pick(dy, near), jnp.where(has_cell, _pick(cdy, c), _pick(dy, anyt))
+        )
+        has = has_near | has_cell | has_any
     sd = jnp.sqrt(sdx * sdx + sdy * sdy)
     return base_velocity_entries(sdx, sdy, sd, has, params.v0[:, None], tau, pl.base_policy_sign)
+
+
+def _pick(x, idx):
+    """``x[:, idx]`` per batch member by a one-hot sum over axis 1 (``x [n, K, B]``)."""
+    onehot = jnp.arange(x.shape[1])[None, :, None] == idx[:, None, :]
+    return jnp.sum(jnp.where(onehot, x, 0.0), axis=1)
+
+
+def _window_arrays(inputs, scenario):
+    """The map window as ``[C, 1]`` columns (or None): centres, open fractions, mass."""
+    win = search_window(inputs, scenario)
+    if win is None:
+        return None
+    col = lambda a: a[:, None]  # noqa: E731
+    return win, (col(win.cx), col(win.cy), col(win.open), col(win.mass))
+
+
+def _look_all(smass, cols, win, px, py, fov):
+    """Every imagined camera's look at the window ``[C, B]``, in agent order (``look_cells``)."""
+    cx, cy, op, _ = cols
+    for i in range(px.shape[0]):
+        smass = look_cells(
+            smass, cx, cy, op, win.wx, win.wy, px[i][None], py[i][None], fov[i], win.p_d
+        )
+    return smass
 
 
 def _move(px, py, ax, ay, v_max, tau):
@@ -209,15 +252,20 @@ def _q_shared(trajs, inputs, acts, scenario, *, weight: float):
         return None
 
     def base_of(carry, aux):
-        px, py, _, mean, tr_om, _ = carry
+        px, py, _, mean, tr_om, _, smass = carry
+        cells = None if wcols is None else (wcols[0], wcols[1], smass * wcols[2])
         return _base_action(
-            mean[0][None], mean[1][None], tr_om[None], px, py, valid, params, tau, pl
+            mean[0][None], mean[1][None], tr_om[None], px, py, valid, params, tau, pl, cells
         )
 
     def advance(carry, aux, yx, yy, vk, ax, ay):
         """Move, predict, observe and collect the reward of one imagined step."""
-        px, py, cov, mean, tr_om, total = carry
+        px, py, cov, mean, tr_om, total, smass = carry
         px, py = _move(px, py, ax, ay, v_max, h)
+        if wcols is not None:
+            smass = _look_all(smass, wcols, win, px, py, cams.fov)
+            if pl.search_reward != "none":
+                total = total + search_reward(wcols[3], smass, pl.search_cutoff)
         mean = ncv_predict_mean_entries(*mean, h)
         cov = ncv_predict_cov_entries(cov, h, qa, qb, qc)
         J = _weighted_obs_info(yx, yy, px, py, vk, cams, weight)
@@ -228,13 +276,15 @@ def _q_shared(trajs, inputs, acts, scenario, *, weight: float):
         else:
             per = -(cov.pp.a + cov.pp.d)
         total = total + jnp.sum(jnp.where(valid[0], per, 0.0), axis=0)
-        return (px, py, cov, mean, tr_om, total)
+        return (px, py, cov, mean, tr_om, total, smass)
 
     tr_om = jnp.zeros(cov.pp.a.shape, dtype)  # read by base_of at step 0 only (discarded)
-    carry = (px, py, cov, mean, tr_om, jnp.zeros((P * S,), dtype))
+    win, wcols = _window_arrays(inputs, scenario) or (None, None)
+    smass = None if wcols is None else wcols[3]
+    carry = (px, py, cov, mean, tr_om, jnp.zeros((P * S,), dtype), smass)
     carry = _map(lambda a: jnp.broadcast_to(a, (*a.shape[:-1], P * S)), carry)
     carry = _horizon(carry, ys, vis, plan, m, (prepare, base_of, advance))
-    px, py, cov, _, _, total = carry
+    px, py, cov, _, _, total, _ = carry
     total = total - _terminal(ys[-1], vis[-1], cov.pp.a + cov.pp.d, px, py, params, pl)
     return jnp.mean(total.reshape(P, S), axis=1)
 
@@ -436,7 +486,7 @@ def _q_per_agent(trajs: Float[Array, "S N1 T 4"], inputs: PlanInputs, acts, scen
     # recomputing their producers; a step is: mix and reward the previous step, then act,
     # move, predict and observe
     def prepare(carry, first):
-        px, py, omega, q, _ = carry
+        px, py, omega, q, _, _ = carry
         # step 0 starts from the planning belief itself (nothing to mix, no reward yet)
         return jax.lax.cond(first, lambda: aux0, lambda: mix_reward(px, py, omega, q))
 
@@ -444,18 +494,30 @@ def _q_per_agent(trajs: Float[Array, "S N1 T 4"], inputs: PlanInputs, acts, scen
         cov, omega, q, _ = aux
         mean = matvec_sym4(cov, q)
         tr_om = omega.pp.a + omega.pp.d + omega.vv.a + omega.vv.d
-        return _base_action(mean[0], mean[1], tr_om, carry[0], carry[1], valid, params, tau, pl)
+        smass = carry[5]
+        cells = None if wcols is None else (wcols[0], wcols[1], smass * wcols[2])
+        return _base_action(
+            mean[0], mean[1], tr_om, carry[0], carry[1], valid, params, tau, pl, cells
+        )
 
     def advance(carry, aux, yx, yy, vk, ax, ay):
-        px, py, _, _, total = carry
+        px, py, _, _, total, smass = carry
         cov, omega, q, r = aux
-        return (*observe(px, py, cov, omega, q, yx, yy, vk, ax, ay), total + r)
+        px, py, omega, q = observe(px, py, cov, omega, q, yx, yy, vk, ax, ay)
+        total = total + r
+        if wcols is not None:
+            smass = _look_all(smass, wcols, win, px, py, params.cams.fov)
+            if pl.search_reward != "none":
+                total = total + search_reward(wcols[3], smass, pl.search_cutoff)
+        return px, py, omega, q, total, smass
 
     cov, omega, q = _map(lambda a: jnp.broadcast_to(a, (n, T, B)), (cov, omega, q))
     aux0 = (cov, omega, q, jnp.zeros((B,), dtype))
-    carry = (px, py, omega, q, jnp.zeros((B,), dtype))
+    win, wcols = _window_arrays(inputs, scenario) or (None, None)
+    smass = None if wcols is None else jnp.broadcast_to(wcols[3], (wcols[3].shape[0], B))
+    carry = (px, py, omega, q, jnp.zeros((B,), dtype), smass)
     carry = _horizon(carry, ys, vis, plan, m, (prepare, base_of, advance))
-    px, py, omega, q, total = carry
+    px, py, omega, q, total, _ = carry
     cov, _, _, r = mix_reward(px, py, omega, q)
     pos_trace = _lsum(cov.pp.a + cov.pp.d, 0) / n  # fleet mean [T, B]
     total = total + r - _terminal(ys[-1], vis[-1], pos_trace, px, py, params, pl)

@@ -45,6 +45,7 @@ if TYPE_CHECKING:
     from jaxtyping import Array, Bool, Float
 
     from jaxmtt.config import Scenario
+    from jaxmtt.search.map import PlanWindow
 
 
 def nominal_trajectory(belief: Belief, scenario: Scenario) -> Float[Array, "1 K1 T 4"]:
@@ -220,6 +221,7 @@ def optimise_sequential(
     scenario: Scenario,
     *,
     reward: RewardFn | None = None,
+    windows: PlanWindow | None = None,
 ) -> PlanDecision:
     """Sequential NBO (SMA-NBO): each agent in turn optimises its plan, given the intents.
 
@@ -233,6 +235,8 @@ def optimise_sequential(
         base_u: The base policy's action of every agent now ``[n, 2]``.
         scenario: Static configuration.
         reward: A custom reward (runs on the reference rollout).
+        windows: Every agent's window of its undetected-target map, stacked ``[n, C]``
+            (agent ``i`` plans on its own), or None (no map).
 
     Returns:
         The joint plan (row ``p``: every agent's velocity in period ``p``) and, per agent, the
@@ -245,6 +249,8 @@ def optimise_sequential(
     def turn(carry, i):
         plan, planned = carry
         inp = inputs._replace(belief=jax.tree.map(lambda a: a[i], beliefs))
+        if windows is not None:
+            inp = inp._replace(window=jax.tree.map(lambda a: a[i], windows))
         k = jax.random.fold_in(key, i)
         plan, planned, v0, v1 = optimise_agent(
             k, i, plan, planned, inp, base_u, scenario, reward=reward

@@ -42,6 +42,7 @@ from jaxmtt.planning import de, nbo
 from jaxmtt.planning.base_policy import base_policy, coverage_velocity, info_traces
 from jaxmtt.planning.belief import Belief, belief_from_table
 from jaxmtt.planning.qvalue import PlanInputs, RewardFn, draw_samples, q_values_from_samples
+from jaxmtt.search.map import PlanWindow, cell_centres, plan_window
 from jaxmtt.types import CONFIRMED
 
 if TYPE_CHECKING:
@@ -63,9 +64,14 @@ def base_policy_decide(scenario: Scenario) -> Policy:
 
     def decide(key: jax.Array, state: FleetState, params: FleetParams) -> jax.Array:
         del key
-        u = jax.vmap(
-            partial(base_policy, period=period, sign=pl.base_policy_sign, search=pl.search)
-        )(state.agents.pos, state.tables, v0=params.v0, d0=params.d0)
+        rule = partial(base_policy, period=period, sign=pl.base_policy_sign, search=pl.search)
+        if pl.search == "map":
+            cells = map_cells(state, params)
+            u = jax.vmap(
+                lambda p, t, v0, d0, det: rule(p, t, v0=v0, d0=d0, cells=(*cells[:2], det))
+            )(state.agents.pos, state.tables, params.v0, params.d0, cells[2])
+            return u
+        u = jax.vmap(rule)(state.agents.pos, state.tables, v0=params.v0, d0=params.d0)
         if pl.coverage == "hover":
             return u
         heading0 = jnp.pi / 4 + 2 * jnp.pi * jnp.arange(n, dtype=u.dtype) / n
@@ -76,6 +82,21 @@ def base_policy_decide(scenario: Scenario) -> Policy:
         return jnp.where(none[:, None], sweep, u)
 
     return decide
+
+
+def map_cells(state: FleetState, params: FleetParams) -> tuple[Array, Array, Array]:
+    """Every cell of the map: centres ``x [G]``, ``y [G]`` and each agent's detectable mass.
+
+    ``detectable [n, G] = lambda * open`` (the mass a look can find), cells in row-major
+    order.
+    """
+    grid = params.search
+    cx, cy = cell_centres(grid)
+    gy, gx = grid.open.shape
+    X = jnp.broadcast_to(cx[None, :], (gy, gx)).ravel()
+    Y = jnp.broadcast_to(cy[:, None], (gy, gx)).ravel()
+    det = (state.search * grid.open[None]).reshape(state.search.shape[0], -1)
+    return X, Y, det
 
 
 def planning_belief(table, max_tracks: int, *, near: jax.Array | None = None) -> Belief:
@@ -107,6 +128,24 @@ def agent_belief(state: FleetState, scenario: Scenario, agent) -> Belief:
     return planning_belief(table, pl.belief_tracks, near=near)
 
 
+def needs_window(scenario: Scenario) -> bool:
+    """Whether the planner's rollouts read the undetected-target map."""
+    pl = scenario.planner
+    return pl.search == "map" or pl.search_reward != "none"
+
+
+def agent_window(
+    state: FleetState, params: FleetParams, scenario: Scenario, agent, centres
+) -> PlanWindow | None:
+    """Agent ``agent``'s map window around ``centres [k, 2]`` (None when no rollout reads it).
+
+    :func:`jaxmtt.search.map.plan_window` of the agent's own map with ``search.plan_cells``.
+    """
+    if not needs_window(scenario):
+        return None
+    return plan_window(state.search[agent], params.search, centres, scenario.search.plan_cells)
+
+
 def plan_inputs(
     state: FleetState, params: FleetParams, scenario: Scenario, agent: int = 0
 ) -> PlanInputs:
@@ -114,9 +153,11 @@ def plan_inputs(
 
     Its planning belief (:func:`planning_belief` of its post-consensus table, at most
     ``planner.belief_tracks`` confirmed tracks), every agent's position and the fleet
-    parameters. ``all-at-once`` plans on agent 0's.
+    parameters, and its map's window around every agent (when the rollouts read the map).
+    ``all-at-once`` plans on agent 0's.
     """
-    return PlanInputs(agent_belief(state, scenario, agent), state.agents.pos, params)
+    window = agent_window(state, params, scenario, agent, state.agents.pos)
+    return PlanInputs(agent_belief(state, scenario, agent), state.agents.pos, params, window)
 
 
 def _heading_of(v):
@@ -145,7 +186,8 @@ def optimise_agents(key, state, params, scenario, base_u, *, reward: RewardFn | 
     def turn(u, i):
         k_samples, k_de = jax.random.split(jax.random.fold_in(key, i))
         belief = agent_belief(state, scenario, i)
-        inputs = PlanInputs(belief, state.agents.pos, params)
+        window = agent_window(state, params, scenario, i, state.agents.pos[i][None])
+        inputs = PlanInputs(belief, state.agents.pos, params, window)
         trajs, scan_keys = draw_samples(k_samples, belief, scenario)
         center = _heading_of(u[i])
         lower, upper = de.polar_bounds(params.v_max[i], 1, heading_center=center)
@@ -197,7 +239,7 @@ def local_inputs(inputs: PlanInputs, idx: Int[Array, " m"]) -> PlanInputs:
         v0=p.v0[idx],
         d0=p.d0[idx],
     )
-    return PlanInputs(inputs.belief, inputs.agent_pos[idx], params)
+    return PlanInputs(inputs.belief, inputs.agent_pos[idx], params, inputs.window)
 
 
 def agent_by_agent_decide(
@@ -245,9 +287,8 @@ def all_at_once_decide(scenario: Scenario, *, reward: RewardFn | None = None) ->
     def optimise_joint(key: jax.Array, state: FleetState, params: FleetParams, agent=0):
         base_u = _base_actions(scenario, state, params)
         k_samples, k_de = jax.random.split(key)
-        belief = agent_belief(state, scenario, agent)
-        inputs = PlanInputs(belief, state.agents.pos, params)
-        trajs, scan_keys = draw_samples(k_samples, belief, scenario)
+        inputs = plan_inputs(state, params, scenario, agent)
+        trajs, scan_keys = draw_samples(k_samples, inputs.belief, scenario)
         center = _heading_of(base_u)
         lower, upper = de.polar_bounds(params.v_max, n, heading_center=center)
 
@@ -315,7 +356,15 @@ def nbo_agent_by_agent_decide(scenario: Scenario, *, reward: RewardFn | None = N
         base_u = _base_actions(scenario, state, params)
         beliefs = _planning_beliefs(state, scenario)
         inputs = PlanInputs(jax.tree.map(lambda a: a[0], beliefs), state.agents.pos, params)
-        res = nbo.optimise_sequential(key, beliefs, inputs, base_u, scenario, reward=reward)
+        windows = None
+        if needs_window(scenario):
+            n = state.agents.pos.shape[0]
+            windows = jax.vmap(
+                lambda i: agent_window(state, params, scenario, i, state.agents.pos[i][None])
+            )(jnp.arange(n))
+        res = nbo.optimise_sequential(
+            key, beliefs, inputs, base_u, scenario, reward=reward, windows=windows
+        )
         return res.plan[0]
 
     return decide

@@ -33,7 +33,12 @@ from jaxmtt.consensus.graph import consensus_power
 from jaxmtt.filters.kalman import predict
 from jaxmtt.fleet import FleetParams, observe_track_fuse
 from jaxmtt.models.motion import H_POS, clip_speed
-from jaxmtt.planning.base_policy import base_policy, base_velocity
+from jaxmtt.planning.base_policy import (
+    base_policy,
+    base_velocity,
+    base_velocity_entries,
+    map_target_offset,
+)
 from jaxmtt.planning.belief import (  # PlanInputs: re-exported, it lived here before
     Belief,
     PlanInputs,
@@ -41,7 +46,13 @@ from jaxmtt.planning.belief import (  # PlanInputs: re-exported, it lived here b
     sample_trajectories,
     step_model,
 )
-from jaxmtt.planning.rollout_model import mwtp_penalty, rollout_params
+from jaxmtt.planning.rollout_model import (
+    look_window,
+    mwtp_penalty,
+    rollout_params,
+    search_reward,
+    search_window,
+)
 from jaxmtt.sensors.camera import in_fov, noise_inv
 from jaxmtt.types import CONFIRMED, TrackTable
 from jaxmtt.utils.linalg import psd_inv, symmetrize
@@ -140,6 +151,15 @@ def _period_action(plan, planned, k, m: int, base):
     return jnp.where(use[:, None], plan[pk], base)
 
 
+def _map_base_velocity(pos, track_pos, info, valid, win, smass, v0, d0, *, v0_tau, sign):
+    """``planner.search = "map"`` for one imagined agent on the window's current mass."""
+    dx, dy, has = map_target_offset(
+        pos, track_pos, info, valid, win.cx, win.cy, smass * win.open, v0=v0, d0=d0, period=v0_tau
+    )
+    dist = jnp.sqrt(dx * dx + dy * dy)
+    return jnp.stack(base_velocity_entries(dx, dy, dist, has, v0, v0_tau, sign))
+
+
 def rollout_reference(
     first_action: Float[Array, "n 2"],
     traj: Float[Array, "K1 T 4"],
@@ -196,25 +216,29 @@ def rollout_plan_reference(
     q0 = jnp.einsum("tij,tj->ti", omega0, belief.mean)
     omega = jnp.broadcast_to(omega0, (n, *omega0.shape))
     q = jnp.broadcast_to(q0, (n, *q0.shape))
+    win = search_window(inputs, scenario)
+    smass0 = jnp.zeros((0,), dtype) if win is None else win.mass
 
     def step(carry, k):
-        pos, omega, q, act = carry
+        pos, omega, q, act, smass = carry
         cov = jax.vmap(jax.vmap(psd_inv))(omega)
         mean = jnp.einsum("ntij,ntj->nti", cov, q)
-        base = jax.vmap(
-            partial(base_velocity, period=tau, sign=pl.base_policy_sign, search=pl.search),
-            in_axes=(0, 0, 0, None),
-        )(
-            pos,
-            mean[..., :2],
-            jnp.trace(omega, axis1=-2, axis2=-1),
-            valid,
-            v0=params.v0,
-            d0=params.d0,
-        )
+        info = jnp.trace(omega, axis1=-2, axis2=-1)
+        if pl.search == "map":
+            base = jax.vmap(
+                partial(_map_base_velocity, v0_tau=tau, sign=pl.base_policy_sign),
+                in_axes=(0, 0, 0, None, None, None, 0, 0),
+            )(pos, mean[..., :2], info, valid, win, smass, params.v0, params.d0)
+        else:
+            base = jax.vmap(
+                partial(base_velocity, period=tau, sign=pl.base_policy_sign, search=pl.search),
+                in_axes=(0, 0, 0, None),
+            )(pos, mean[..., :2], info, valid, v0=params.v0, d0=params.d0)
         new = _period_action(plan, planned, k, m, base)
         act = jnp.where(k % m == 0, jax.vmap(clip_speed)(new, params.v_max), act)
         pos = pos + h * act
+        if win is not None:
+            smass = look_window(smass, win, pos, params.cams.fov)
         mean, cov = jax.vmap(
             jax.vmap(predict, in_axes=(0, 0, None, None)), in_axes=(0, 0, None, None)
         )(mean, cov, F, Q)
@@ -240,11 +264,14 @@ def rollout_plan_reference(
             omega = symmetrize(jnp.einsum("ij,jtab->itab", A, omega))
             q = jnp.einsum("ij,jta->ita", A, q)
         counted = jnp.broadcast_to(valid[None, :], omega.shape[:2])
-        return (pos, omega, q, act), (_step_reward(omega, counted, pl.reward, reward), act)
+        r = _step_reward(omega, counted, pl.reward, reward)
+        if pl.search_reward != "none":
+            r = r + search_reward(smass0, smass, pl.search_cutoff)
+        return (pos, omega, q, act, smass), (r, act)
 
     act0 = jnp.zeros_like(plan[0])
-    (pos, omega, _, _), (rewards, acts) = jax.lax.scan(
-        step, (inputs.agent_pos, omega, q, act0), jnp.arange(pl.horizon * m)
+    (pos, omega, _, _, _), (rewards, acts) = jax.lax.scan(
+        step, (inputs.agent_pos, omega, q, act0, smass0), jnp.arange(pl.horizon * m)
     )
     total = jnp.sum(rewards)
     if pl.terminal != "none":

@@ -3,8 +3,11 @@
 * :func:`rollout_params`: the fleet as the imagined rollout sees it (``planner.rollout_alpha``).
 * :func:`mwtp_penalty`: the authors' multiple weighted trace penalty (MWTP), the terminal cost
   ``planner.terminal = "mwtp"``.
+* :func:`search_window`, :func:`look_window`, :func:`search_reward`: the undetected-target map
+  the rollout imagines (the planning agent's window of cells, every imagined camera's look,
+  the search term; ``docs/search.md``).
 
-Both are used by every implementation of the Q-value (reference, fused, tracker fidelity).
+All are used by every implementation of the Q-value (reference, fused, tracker fidelity).
 
 MWTP.
 The rollout's horizon is short (5 s); a target that no camera sees at its end still costs
@@ -34,11 +37,15 @@ from typing import TYPE_CHECKING
 
 import jax.numpy as jnp
 
+from jaxmtt.search.map import look_cells, search_cost_weight
+
 if TYPE_CHECKING:
     from jaxtyping import Array, Bool, Float
 
     from jaxmtt.config import Scenario
     from jaxmtt.fleet import FleetParams
+    from jaxmtt.planning.belief import PlanInputs
+    from jaxmtt.search.map import PlanWindow
 
 
 def rollout_params(params: FleetParams, scenario: Scenario) -> FleetParams:
@@ -104,3 +111,42 @@ def mwtp_penalty(
         penalty = penalty + jnp.where(ok, gamma * d_k * tr, 0.0)
         given = given + jnp.where(mine & ok[None], dist, 0.0)
     return penalty
+
+
+def search_window(inputs: PlanInputs, scenario: Scenario) -> PlanWindow | None:
+    """The map window of a rollout, or ``None`` when the planner reads no map.
+
+    Raises:
+        ValueError: ``planner.search = "map"`` or a search term without ``inputs.window``.
+    """
+    pl = scenario.planner
+    if pl.search != "map" and pl.search_reward == "none":
+        return None
+    if inputs.window is None:
+        raise ValueError(
+            f'planner.search = "{pl.search}" and planner.search_reward = "{pl.search_reward}" '
+            "need the undetected-target map: PlanInputs.window is None (build it with "
+            "jaxmtt.search.map.plan_window; the policies do)"
+        )
+    return inputs.window
+
+
+def look_window(
+    smass: Float[Array, " C"], win: PlanWindow, pos: Float[Array, "n 2"], fov: Float[Array, " n"]
+) -> Float[Array, " C"]:
+    """Every imagined camera's look at the window, in agent order (:func:`look_cells`)."""
+    for i in range(pos.shape[0]):
+        smass = look_cells(
+            smass, win.cx, win.cy, win.open, win.wx, win.wy, pos[i, 0], pos[i, 1], fov[i], win.p_d
+        )
+    return smass
+
+
+def search_reward(mass0, mass, cutoff) -> Float[Array, "..."]:
+    """The search term of one imagined step, up to a constant: ``(c^2 / 2) sum_C (m0 - m)``.
+
+    GOSPA's cost of the undetected targets is ``-(c^2 / 2) sum_cells lambda``; every candidate
+    shares ``-(c^2 / 2) sum m0``, so the term is the cost the step's looks have removed (the
+    detected mass, weighted). Sums over the leading (cell) axis.
+    """
+    return search_cost_weight(cutoff) * jnp.sum(mass0 - mass, axis=0)

@@ -68,7 +68,8 @@ class TrialResult(NamedTuple):
         map_circles: The trial's random circles ``[C, 3]``, rows ``(x, y, r)`` with ``r = 0``
             for unused slots, for a scenario with a ``map.forest`` (drawn from the trial's key,
             :func:`jaxmtt.world.forest.forest_key`); ``None`` (and no such array in the trial
-            file) otherwise.        search_mass: With an undetected-target map (``[search]``), every agent's expected
+            file) otherwise.
+        search_mass: With an undetected-target map (``[search]``), every agent's expected
             number of undetected targets ``sum_cells lambda`` at the end of each epoch
             ``[E, n]``; ``None`` (no such array in the trial file) otherwise.
         search_map: With a map, the cellwise minimum over the agents of ``lambda`` at the

@@ -169,6 +169,54 @@ def base_velocity(
     return np.where(move[..., None], (speed / dd)[..., None] * dv, 0.0)
 
 
+def base_velocity_map(p, track_pos, traces, valid, v0, d0, tau, sign, cx, cy, detectable):
+    """``search = "map"``: a track within ``d0``, else the best map cell, else any track.
+
+    The cell maximises ``detectable / (1 + d / (v0 tau))`` (ties: lower index); ``cx, cy [C]``
+    and ``detectable [..., C]``; shapes of the tracks as in :func:`base_velocity`.
+    """
+    p, track_pos = np.asarray(p, float), np.asarray(track_pos, float)
+    diff = track_pos[..., :2] - p[..., None, :2]
+    dist = np.hypot(diff[..., 0], diff[..., 1])
+    valid = np.broadcast_to(np.asarray(valid, bool), dist.shape)
+    near = valid & (dist <= np.asarray(d0, float)[..., None])
+    has_near, has_any = near.any(-1), valid.any(-1)
+    t_near = np.argmin(np.where(near, traces, np.inf), axis=-1)
+    t_any = np.argmin(np.where(valid, traces, np.inf), axis=-1)
+    cdx = np.asarray(cx, float) - p[..., 0:1]
+    cdy = np.asarray(cy, float) - p[..., 1:2]
+    score = detectable / (1.0 + np.hypot(cdx, cdy) / (np.asarray(v0, float)[..., None] * tau))
+    c = np.argmax(score, axis=-1)
+    has_cell = score.max(-1) > 0
+
+    def take(a, i):
+        return np.take_along_axis(a, i[..., None], axis=-1)[..., 0]
+
+    dx = np.where(
+        has_near,
+        take(diff[..., 0], t_near),
+        np.where(has_cell, take(cdx, c), take(diff[..., 0], t_any)),
+    )
+    dy = np.where(
+        has_near,
+        take(diff[..., 1], t_near),
+        np.where(has_cell, take(cdy, c), take(diff[..., 1], t_any)),
+    )
+    dd = np.hypot(dx, dy)
+    move = (has_near | has_cell | has_any) & (dd > 0)
+    dd = np.where(move, dd, 1.0)
+    speed = -np.asarray(v0, float) if sign == "paper" else np.minimum(v0, dd / tau)
+    return np.where(move[..., None], (speed / dd)[..., None] * np.stack([dx, dy], -1), 0.0)
+
+
+def cell_view_fraction(cx, cy, wx, wy, px, py, fov):
+    """Fraction of the ``wx x wy`` cell at ``(cx, cy)`` inside the square FoV at ``(px, py)``."""
+    h = 0.5 * fov
+    ox = np.clip(np.minimum(cx + wx / 2, px + h) - np.maximum(cx - wx / 2, px - h), 0, None)
+    oy = np.clip(np.minimum(cy + wy / 2, py + h) - np.maximum(cy - wy / 2, py - h), 0, None)
+    return (ox / wx) * (oy / wy)
+
+
 def mwtp(y_end, visible, pos_trace, agent_pos, fov, gamma: float):
     """The multiple weighted trace penalty (``docs/planning.md``).
 
@@ -233,7 +281,9 @@ def world_from_scenario(scenario) -> dict:
     )
 
 
-def rollouts(trajs, mean, cov, valid, agent_pos, plans, w: dict, planned=None) -> np.ndarray:
+def rollouts(
+    trajs, mean, cov, valid, agent_pos, plans, w: dict, planned=None, window=None
+) -> np.ndarray:
     """Sum of the horizon's rewards ``[P, S]`` of every plan and every sample.
 
     Args:
@@ -246,6 +296,11 @@ def rollouts(trajs, mean, cov, valid, agent_pos, plans, w: dict, planned=None) -
             period ``q < Np`` where ``planned[q, i]``, the base policy elsewhere.
         w: The world's numbers (:func:`world_from_scenario`).
         planned: ``[Np, n]`` (default: everywhere).
+        window: The undetected-target map the rollout imagines (``docs/search.md``): a dict of
+            ``cx, cy, open, mass`` ``[C]``, ``wx, wy``, ``p_d``, ``cutoff`` and ``reward``
+            (add the search term); every imagined camera's look multiplies a cell by
+            ``1 - p_d * open * view fraction``, the reward gains ``(c^2 / 2) sum (m0 - m)``;
+            ``w["search"] == "map"`` flies the base policy toward the mass. None: no map.
 
     Returns:
         ``[P, S]`` rollout values.
@@ -271,6 +326,10 @@ def rollouts(trajs, mean, cov, valid, agent_pos, plans, w: dict, planned=None) -
     ys = np.tile(trajs[..., :2], (P, 1, 1, 1))  # [B, K + 1, T, 2]
     total = np.zeros(B)
     act = None
+    if window is not None:
+        wcx, wcy = np.asarray(window["cx"], float), np.asarray(window["cy"], float)
+        wopen, m0 = np.asarray(window["open"], float), np.asarray(window["mass"], float)
+        smass = np.broadcast_to(m0, (B, m0.shape[0])).copy()
     for k in range(w["horizon"] * m):
         C = np.linalg.inv(Om)
         x = np.einsum("bntij,bntj->bnti", C, q)
@@ -282,10 +341,30 @@ def rollouts(trajs, mean, cov, valid, agent_pos, plans, w: dict, planned=None) -
             act = plan[:, per] if per < Np else np.zeros((B, n, 2))
             if not mine.all():
                 tr = np.trace(Om, axis1=-2, axis2=-1)
-                base = base_velocity(pos, x, tr, valid, v0, d0, tau, w["sign"], w["search"])
+                if w["search"] == "map":
+                    det = (smass * wopen)[:, None, :]  # [B, 1, C]
+                    base = base_velocity_map(
+                        pos, x, tr, valid, v0, d0, tau, w["sign"], wcx, wcy, det
+                    )
+                else:
+                    base = base_velocity(pos, x, tr, valid, v0, d0, tau, w["sign"], w["search"])
                 act = np.where(mine[:, None], act, base)
             act = clip(act, v_max)
         pos = pos + h * act
+        if window is not None:
+            for i in range(n):
+                f = cell_view_fraction(
+                    wcx,
+                    wcy,
+                    window["wx"],
+                    window["wy"],
+                    pos[:, i, 0:1],
+                    pos[:, i, 1:2],
+                    w["fov"][i],
+                )
+                smass = smass * (1.0 - window["p_d"] * wopen * f)
+            if window["reward"]:
+                total += 0.5 * window["cutoff"] ** 2 * (m0 - smass).sum(-1)
         # 3. predict
         C = F @ C @ F.T + Q
         x = x @ F.T
@@ -325,16 +404,18 @@ def rollouts(trajs, mean, cov, valid, agent_pos, plans, w: dict, planned=None) -
     return total.reshape(P, S)
 
 
-def plan_values(trajs, mean, cov, valid, agent_pos, plans, scenario, planned=None) -> np.ndarray:
+def plan_values(
+    trajs, mean, cov, valid, agent_pos, plans, scenario, planned=None, window=None
+) -> np.ndarray:
     """``V[p] = (1/S) sum_s rollout(plan p, sample s)`` for plans ``[P, Np, n, 2]``."""
     w = world_from_scenario(scenario)
-    return rollouts(trajs, mean, cov, valid, agent_pos, plans, w, planned).mean(1)
+    return rollouts(trajs, mean, cov, valid, agent_pos, plans, w, planned, window).mean(1)
 
 
-def q_values(trajs, mean, cov, valid, agent_pos, candidates, scenario) -> np.ndarray:
+def q_values(trajs, mean, cov, valid, agent_pos, candidates, scenario, window=None) -> np.ndarray:
     """``Q[p] = (1/S) sum_s rollout(candidate p, sample s)`` for first actions ``[P, n, 2]``."""
     cands = np.asarray(candidates, float)[:, None]
-    return plan_values(trajs, mean, cov, valid, agent_pos, cands, scenario)
+    return plan_values(trajs, mean, cov, valid, agent_pos, cands, scenario, window=window)
 
 
 def nominal(mean, horizon_steps: int, h: float, sigma_a: float) -> list:
