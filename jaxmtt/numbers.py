@@ -11,12 +11,18 @@ persistent compilation cache), and a sweep over a number runs one program for ev
 
 * :func:`split` turns a validated :class:`~jaxmtt.config.Scenario` into ``(shape, numbers)``:
   ``shape`` is the same scenario with every number replaced by a :class:`Number` placeholder
-  (hashable, equal for two scenarios that differ only in numbers), ``numbers`` a tuple of numpy
-  arrays in a fixed order;
+  (hashable, equal for two scenarios that differ only in numbers or labels), ``numbers`` a
+  tuple of numpy arrays in a fixed order;
 * :func:`fill` puts numbers (numpy arrays, JAX arrays or tracers) back into a shape, giving a
   scenario whose numeric fields are arrays. The kernels read it exactly like a plain scenario:
   they use its numbers in array arithmetic, never in Python control flow;
 * :func:`number_paths` names the numbers (``agents[0].sensor.alpha``, ``tracker.p_g``, ...).
+
+Labels are not shapes: a scenario's ``name`` (:data:`LABEL_FIELDS`, what describes a scenario
+and never enters its arithmetic) reads :data:`LABEL` in every shape, so a renamed copy with one
+number changed runs the compiled program of the original (in this process and from the stored
+programs of :mod:`jaxmtt.experiments.program_cache`). Results still carry the scenario's own
+name: it is read from the scenario, never from its shape.
 
 What stays static although it is a float: a ``sim.clutter_rate`` of exactly 0 (no clutter is
 drawn at all; any positive rate is data), a ``consensus.p_loss`` of exactly 0 (no message-loss
@@ -39,10 +45,26 @@ import numpy as np
 
 from jaxmtt.config import Scenario, TruthConfig
 
-__all__ = ["Number", "TruthShape", "fill", "number_paths", "replace", "split"]
+__all__ = [
+    "LABEL",
+    "LABEL_FIELDS",
+    "Number",
+    "TruthShape",
+    "fill",
+    "number_paths",
+    "replace",
+    "split",
+]
 
 #: Float fields whose value 0 selects a different program (kept static when 0).
 STATIC_WHEN_ZERO = frozenset({"sim.clutter_rate", "consensus.p_loss"})
+
+#: Descriptive fields (paths): they label a scenario and shape no program. Every shape holds
+#: :data:`LABEL` there, so they enter neither ``jax.jit``'s cache nor the stored programs' key.
+LABEL_FIELDS = frozenset({"name"})
+
+#: What a descriptive field reads in a shape (and in a scenario filled from one).
+LABEL = "scenario"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,7 +117,12 @@ def _walk_split(obj: Any, path: str, out: list[tuple[str, np.ndarray]]) -> Any:
         new = object.__new__(type(obj))
         names = _fields(obj)
         for k, v in vars(obj).items():
-            object.__setattr__(new, k, _walk_split(v, _join(path, k), out) if k in names else v)
+            sub = _join(path, k)
+            if sub in LABEL_FIELDS:
+                v = LABEL
+            elif k in names:
+                v = _walk_split(v, sub, out)
+            object.__setattr__(new, k, v)
         return new
     if isinstance(obj, float) and not isinstance(obj, bool):
         if path in STATIC_WHEN_ZERO and obj == 0.0:
@@ -130,8 +157,9 @@ def split(scenario: Scenario) -> tuple[Scenario, tuple[np.ndarray, ...]]:
 
     Returns:
         ``(shape, numbers)``: ``shape`` is a hashable scenario with :class:`Number` placeholders
-        (and :class:`TruthShape` for the truth); two scenarios have equal shapes exactly when
-        they differ only in numbers (and truth settings other than the number of targets).
+        (:class:`TruthShape` for the truth, :data:`LABEL` for the name); two scenarios have
+        equal shapes exactly when they differ only in numbers, labels (:data:`LABEL_FIELDS`)
+        and truth settings other than the number of targets.
         ``numbers`` is a tuple of float64 numpy arrays, in the order of :func:`number_paths`.
     """
     shape, out = _split(scenario)

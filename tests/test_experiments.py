@@ -382,8 +382,9 @@ def test_sweep_points_run_one_program_and_equal_single_runs(
 ):
     """A numbers-only sweep compiles the trial program once (compile counter, in-process) and
     writes per point the trial files of a plain run of that point, byte for byte; a plain run
-    of a point, and of any other numbers-only edit, does not compile again; the report of the
-    sweep has one row per point."""
+    of a point, and of any other numbers-only edit, does not compile again, also under another
+    name (a label is not a shape), and its summary keeps that name; the report of the sweep
+    has one row per point."""
     from jaxmtt.config.toml_io import load_scenario, scenario_to_toml
     from jaxmtt.experiments import executor
 
@@ -406,10 +407,12 @@ def test_sweep_points_run_one_program_and_equal_single_runs(
             for a in sc.agents
         )
         f = tmp_path / f"{alpha}.toml"
-        f.write_text(scenario_to_toml(dataclasses.replace(sc, agents=agents)))
+        renamed = dataclasses.replace(sc, agents=agents, name=f"renamed-{alpha}")
+        f.write_text(scenario_to_toml(renamed))
         single = tmp_path / f"single{alpha}"
         assert main([*args, "--scenario", str(f), "--out", str(single)]) == 0
         assert _trial_bytes(single) == swept[name]
+        assert json.loads((single / "summary.json").read_text())["scenario"] == renamed.name
     assert len(executor.COMPILES) == compiled  # numbers-only edits reuse the program
     assert main(["report", str(out), "--window", "1,4"]) == 0
     report = (out / "report.md").read_text()
@@ -436,6 +439,8 @@ def test_program_key_follows_the_shape_not_the_numbers():
     key = program_cache.program_key
     base = key(split(sc)[0], "base", 1)
     assert key(split(edited)[0], "base", 1) == base  # a number: the same program
+    renamed = dataclasses.replace(edited, name="my-lot")
+    assert key(split(renamed)[0], "base", 1) == base  # a label too: the stored program loads
     assert key(split(longer)[0], "base", 1) != base  # a size
     assert key(split(sc)[0], "greedy", 1) != base
     assert key(split(sc)[0], "base", 2) != base
@@ -462,7 +467,9 @@ sys.exit(main(sys.argv[1:]))
 
 @pytest.mark.jitted
 def test_a_warm_run_loads_the_stored_program_without_tracing(tmp_path, monkeypatch):
-    """A fresh compile is stored; a new process runs it without tracing, to the same bytes."""
+    """A fresh compile is stored; a new process runs it without tracing, to the same bytes, also
+    for a renamed copy of the scenario (the name is a label, not part of the program's key), and
+    the copy's summary and report carry its own name."""
     cache = tmp_path / "cache"
     monkeypatch.setenv("JAXMTT_CACHE_DIR", str(cache))
     from jaxmtt.experiments import executor
@@ -473,14 +480,24 @@ def test_a_warm_run_loads_the_stored_program_without_tracing(tmp_path, monkeypat
     args = [*RUN[:-2], "3", "--quiet", "--trials", "2", "--seed", "5", "--workers", "1"]
     assert main([*args, "--out", str(tmp_path / "first")]) == 0
     assert len(list((cache / "jaxmtt-programs").glob("*.program"))) == 2  # trial and truth
+    # a renamed copy of the scenario: a label, not a shape, so it loads the same programs
+    from jaxmtt.config.toml_io import load_scenario, scenario_to_toml
+
+    renamed = tmp_path / "renamed.toml"
+    renamed.write_text(scenario_to_toml(dataclasses.replace(load_scenario("parking"), name="lot")))
+    second = tmp_path / "second"
     proc = subprocess.run(
-        [sys.executable, "-c", _NO_TRACING_RUN, *args, "--out", str(tmp_path / "second")],
+        [sys.executable, "-c", _NO_TRACING_RUN, *args, "--scenario", str(renamed)]
+        + ["--out", str(second)],
         env=_env(cache),
         capture_output=True,
         text=True,
     )
     assert proc.returncode == 0, proc.stderr
-    assert _trial_bytes(tmp_path / "second") == _trial_bytes(tmp_path / "first")
+    assert _trial_bytes(second) == _trial_bytes(tmp_path / "first")
+    assert json.loads((second / "summary.json").read_text())["scenario"] == "lot"
+    assert main(["report", str(second)]) == 0  # the report names the scenario as it was run
+    assert "Scenario `lot`" in (second / "report.md").read_text()
 
 
 def test_a_damaged_program_file_is_deleted_and_not_loaded(tmp_path, monkeypatch):

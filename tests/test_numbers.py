@@ -11,7 +11,7 @@ from jaxmtt.config import ConfigError
 from jaxmtt.config.toml_io import load_scenario
 from jaxmtt.experiments.report import default_window, parse_window
 from jaxmtt.experiments.sweep import parse_sweep, point_name, shape_groups, sweep_points
-from jaxmtt.numbers import Number, TruthShape, fill, number_paths, replace, split
+from jaxmtt.numbers import LABEL, Number, TruthShape, fill, number_paths, replace, split
 from jaxmtt.utils.stderr_filter import NOTE, filtered
 
 
@@ -42,11 +42,13 @@ def test_numbers_only_edits_keep_the_shape_and_structure_edits_change_it(parking
         dataclasses.replace(parking, agents=agents, target_sigma_a=2.0),
         _with(parking, map__rects=((0.0, 1.0, 2.0, 3.0),) * len(parking.map.rects)),
         _with(parking, truth__truth_seed=9, truth__speed_range=(0.5, 1.0)),  # truth: an argument
+        dataclasses.replace(parking, name="my-lot", target_sigma_a=2.0),  # a label is no shape
     ]
     for sc in numbers_only:
         s2, n2 = split(sc)
-        assert s2 == shape and hash(s2) == hash(shape)
+        assert s2 == shape and hash(s2) == hash(shape) and repr(s2) == repr(shape)
         assert len(n2) == len(numbers)
+    assert shape.name == LABEL and fill(shape, numbers).name == LABEL  # no name in a program
     structure = [
         _with(parking, tracker__max_tracks=9),
         _with(parking, planner__horizon=3),
