@@ -1,6 +1,6 @@
-"""Compile time: the default job from process start, per-policy trial compiles, an edited rerun.
+"""Compile time: the default job from process start, per-policy trial compiles, edited reruns.
 
-Three measurements, each in fresh processes (no in-process caches; the numbers are wall seconds
+Four measurements, each in fresh processes (no in-process caches; the numbers are wall seconds
 as a user waits for them):
 
 (a) **default job**: ``jaxmtt run --scenario parking --policy base --trials 10`` in a subprocess
@@ -15,7 +15,11 @@ as a user waits for them):
 (c) **edited rerun**: the same job on a scenario file that differs from ``parking`` in one
     number (agent 0's sensor ``alpha``), reusing the cache directory that (a) filled: wall
     time from process start. Numbers are data (``jaxmtt.numbers``), so this reuses (a)'s
-    compiled program: its wait is start-up, tracing and loading the program from the cache.
+    compiled program: its wait is start-up, tracing and loading the program from the cache;
+(d) **renamed edited rerun**: (c) on a copy that is also renamed (``name = "parking-renamed"``,
+    and agent 0's ``alpha`` 0.1 -> 0.12), after (c) on the same cache. A name is a label, not a
+    shape (``jaxmtt.numbers.LABEL_FIELDS``): it loads the same stored program, so (d) waits as
+    long as (c); (d) - (c) is in the output (``renamed_minus_edited_s``).
 
 The machine's load is recorded with every run (``load_average``, 1/5/15 min); on a shared
 machine compare numbers only within one run. ``--quick`` (smoke test): 2 trials, one repeat,
@@ -125,13 +129,19 @@ def run_trial_compile(policy: str) -> dict:
     return json.loads(line[len("RESULT ") :])
 
 
-def edited_scenario(path: Path) -> str:
-    """Write ``parking`` with agent 0's sensor alpha changed (0.1 -> 0.11) to ``path``."""
+def edited_scenario(path: Path, alpha: str = "0.11", name: str | None = None) -> str:
+    """Write ``parking`` with agent 0's sensor alpha changed (0.1 -> ``alpha``) to ``path``.
+
+    ``name``: the copy's name (default: ``parking``'s own).
+    """
+    import dataclasses
+
     from jaxmtt.config.builtin_scenarios import builtin
     from jaxmtt.config.toml_io import scenario_to_toml
 
-    text = scenario_to_toml(builtin("parking"))
-    edited, n = re.subn(r"(?m)^alpha = 0\.1$", "alpha = 0.11", text, count=1)
+    sc = builtin("parking")
+    text = scenario_to_toml(sc if name is None else dataclasses.replace(sc, name=name))
+    edited, n = re.subn(r"(?m)^alpha = 0\.1$", f"alpha = {alpha}", text, count=1)
     if n != 1:
         raise RuntimeError("could not find agent 0's 'alpha = 0.1' in the parking scenario file")
     path.write_text(edited)
@@ -156,7 +166,7 @@ def main(argv=None) -> int:
     trials = 2 if args.quick else args.trials
     policies = ["base"] if args.quick else [p for p in args.policies.split(",") if p]
 
-    jobs, edits, per_policy = [], [], {p: [] for p in policies}
+    jobs, edits, renames, per_policy = [], [], [], {p: [] for p in policies}
     with tempfile.TemporaryDirectory(prefix="bench_compile_") as tmp:
         for r in range(reps):
             cache = os.path.join(tmp, f"cache{r}")
@@ -164,11 +174,14 @@ def main(argv=None) -> int:
             jobs.append(run_job("parking", trials, cache, os.path.join(tmp, f"a{r}")))
             toml = edited_scenario(Path(tmp) / "parking_alpha.toml")
             edits.append(run_job(toml, trials, cache, os.path.join(tmp, f"c{r}")))
+            toml = edited_scenario(Path(tmp) / "renamed.toml", "0.12", "parking-renamed")
+            renames.append(run_job(toml, trials, cache, os.path.join(tmp, f"d{r}")))
             for p in policies:  # round-robin with the jobs: load drift hits all alike
                 per_policy[p].append(run_trial_compile(p))
             print(
                 f"repeat {r + 1}/{reps}: default job {jobs[-1]['wall_s']:.1f} s, "
-                f"edited rerun {edits[-1]['wall_s']:.1f} s, load {_load():.1f}",
+                f"edited rerun {edits[-1]['wall_s']:.1f} s, renamed edited rerun "
+                f"{renames[-1]['wall_s']:.1f} s, load {_load():.1f}",
                 flush=True,
             )
 
@@ -186,6 +199,15 @@ def main(argv=None) -> int:
         rows.append([p, med["trace_s"], med["compile_s"], med["compile_cpu_s"], runs[0]["hlo_ops"]])
     print(f"(a) default job, {trials} trials, cold cache: {_summary([j['wall_s'] for j in jobs])}")
     print(f"(c) edited rerun, warm cache: {_summary([j['wall_s'] for j in edits])}")
+    print(f"(d) renamed edited rerun, warm cache: {_summary([j['wall_s'] for j in renames])}")
+    gaps = [d["wall_s"] - c["wall_s"] for c, d in zip(edits, renames, strict=True)]
+    print(
+        f"(d) - (c), per repeat: {', '.join(f'{g:+.2f}' for g in gaps)} s; (d) loaded the "
+        f"stored program in {sum(j['loaded_from_cache'] for j in renames)}/{len(renames)} runs"
+    )
+    for tag, runs in (("c", edits), ("d", renames)):  # jaxmtt run's own compile/loaded line
+        lines = ", ".join(f"{j['compile_line_s']}" for j in runs)
+        print(f"({tag}) compile line of jaxmtt run, per repeat: {lines} s")
     print("(b) whole-trial programs, cold (medians):")
     print_table(["policy", "trace s", "compile s", "compile CPU s", "HLO ops"], rows)
 
@@ -194,12 +216,15 @@ def main(argv=None) -> int:
         "trials": trials,
         "policies": policies,
         "edit": "agents[0].alpha 0.1 -> 0.11",
+        "renamed_edit": "name parking -> parking-renamed, agents[0].alpha 0.1 -> 0.12",
         "cpu_affinity": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
     }
     doc = {
         **metadata("bench_compile", args.quick, config),
         "default_job": {**_summary([j["wall_s"] for j in jobs]), "runs": jobs},
         "edited_rerun": {**_summary([j["wall_s"] for j in edits]), "runs": edits},
+        "renamed_edited_rerun": {**_summary([j["wall_s"] for j in renames]), "runs": renames},
+        "renamed_minus_edited_s": gaps,
         "trial_programs": trial_results,
         "load_average_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
     }

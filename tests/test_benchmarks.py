@@ -110,6 +110,14 @@ def test_bench_compile_json():
     assert set(doc["trial_programs"]) == {"base", "greedy", "agent-by-agent", "all-at-once"}
     for row in doc["trial_programs"].values():
         assert row["trace_s"] > 0 and row["compile_s"] > 0 and row["hlo_ops"] > 0
+    # the renamed copy (issue 25): its run loaded the stored program, as the numbers-only edit
+    doc = _recorded("compile_renamed")
+    _check_metadata(doc, "bench_compile", quick=False)
+    for case in ("default_job", "edited_rerun", "renamed_edited_rerun"):
+        row = doc[case]
+        assert 0 < row["min_s"] <= row["median_s"] <= row["max_s"] and row["runs"]
+    assert all(r["loaded_from_cache"] for r in doc["renamed_edited_rerun"]["runs"])
+    assert len(doc["renamed_minus_edited_s"]) == len(doc["edited_rerun"]["runs"])
 
 
 def test_bench_tracker_json():
