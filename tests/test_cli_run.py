@@ -5,7 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from jaxmtt.cli import main
+from jaxmtt.cli import build_parser, main
+from jaxmtt.cli.common import EXIT_INVALID
+from jaxmtt.config.builtin_scenarios import builtin
 
 
 @pytest.mark.jitted
@@ -50,6 +52,48 @@ def test_run_rejects_bad_arguments(tmp_path, capsys):
     bad.write_text('name = "x"\nbase = "parking"\n[sim]\nepochs = 0\n')
     assert main(["run", "--scenario", str(bad), "--trials", "1"]) == 2
     assert "sim.epochs" in capsys.readouterr().err
+
+
+def test_empty_out_and_a_repeated_policy_are_refused_before_anything_runs(
+    tmp_path, monkeypatch, capsys
+):
+    """``--out ''`` (or blank) of every command and a policy given twice to ``run`` exit with
+    status 2 and a message naming the option and the value, before any trace or compile and
+    without writing into the current directory."""
+    from jaxmtt.experiments import executor
+    from jaxmtt.experiments.run import run_experiment
+
+    def refuse(*a, **k):
+        raise AssertionError("a program was traced or compiled")
+
+    monkeypatch.setattr(executor, "trial_program", refuse)
+    monkeypatch.setattr(executor, "_compiled", refuse)
+    monkeypatch.chdir(tmp_path)
+    for out in ("", "  "):
+        for argv in (
+            ["run", "--trials", "1", "--quiet"],
+            ["merge", "a", "b"],
+            ["report", "a"],
+            ["plot", "a"],
+            ["export", "a"],
+        ):
+            with pytest.raises(SystemExit) as exc:  # argparse refuses it and exits 2 itself
+                build_parser().parse_args([*argv, "--out", out])
+            assert exc.value.code == EXIT_INVALID, argv
+            assert main([*argv, "--out", out]) == EXIT_INVALID, argv
+            err = capsys.readouterr().err
+            assert f"argument --out: {out!r} is {'blank' if out else 'empty'}" in err, err
+    for policy, twice in [
+        ("base,base", "base"),
+        ("base, greedy ,base", "base"),
+        ("greedy,greedy", "greedy"),
+    ]:
+        assert main(["run", "--policy", policy, "--trials", "1", "--quiet"]) == EXIT_INVALID
+        err = capsys.readouterr().err
+        assert f"--policy {policy!r}: policy {twice!r} is given twice" in err, err
+    with pytest.raises(ValueError, match="policy 'base' is given twice"):  # the library too
+        run_experiment(builtin("parking"), ["base", "base"], trials=1, seed=0, out=None)
+    assert not list(tmp_path.iterdir())  # nothing written here
 
 
 @pytest.mark.jitted

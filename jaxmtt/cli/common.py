@@ -24,6 +24,30 @@ class HelpFormatter(argparse.HelpFormatter):
         return super()._fill_text(text, width, indent)
 
 
+def out_path(what: str = "directory"):
+    """The ``type=`` of an ``--out`` option: a path, refused when empty or blank.
+
+    An empty ``--out`` would mean the current directory (``Path("")`` is ``.``), and a blank one
+    a folder named by spaces: neither is what anyone types on purpose. argparse turns the
+    refusal into ``argument --out: ...`` and exit status :data:`EXIT_INVALID`, before anything
+    is read or compiled.
+
+    Args:
+        what: What the option names, ``"directory"`` or ``"file"`` (for the message).
+    """
+    hint = "; for the current directory give '.'" if what == "directory" else ""
+
+    def parse(value: str) -> str:
+        if not value.strip():
+            raise argparse.ArgumentTypeError(
+                f"{value!r} is {'blank' if value else 'empty'}: allowed is a {what} path "
+                f"(a non-blank string){hint}"
+            )
+        return value
+
+    return parse
+
+
 def examples(*lines: str) -> str:
     """An epilog listing example command lines (``# ...`` lines are comments)."""
     return "examples:\n" + "\n".join(f"  {line}" for line in lines)

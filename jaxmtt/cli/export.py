@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from jaxmtt.cli.common import HelpFormatter, examples
+from jaxmtt.cli.common import HelpFormatter, examples, out_path
 from jaxmtt.experiments.export import export_csv
 
 
@@ -39,7 +39,12 @@ def add_export_parser(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("dir", metavar="DIR", help="results directory (from `jaxmtt run --out DIR`)")
-    p.add_argument("--out", default=None, help="folder for the CSV files (default: DIR/export)")
+    p.add_argument(
+        "--out",
+        type=out_path(),
+        default=None,
+        help="folder for the CSV files (default: DIR/export)",
+    )
     p.add_argument(
         "--policy", default=None, help="comma-separated policies to export (default: all)"
     )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from jaxmtt.cli.common import HelpFormatter, examples
+from jaxmtt.cli.common import HelpFormatter, examples, out_path
 from jaxmtt.experiments.layout import trial_ranges
 from jaxmtt.experiments.merge import merge_results, missing_trials
 
@@ -42,5 +42,5 @@ def add_merge_parser(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("dirs", nargs="+", metavar="DIR", help="results directories to combine")
-    p.add_argument("--out", required=True, help="destination results directory")
+    p.add_argument("--out", type=out_path(), required=True, help="destination results directory")
     p.set_defaults(handler=merge_command)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from jaxmtt.cli.common import HelpFormatter, examples
+from jaxmtt.cli.common import HelpFormatter, examples, out_path
 from jaxmtt.plots.directory import (
     DEFAULT_POLICY_ORDER,
     DPI_RANGE,
@@ -55,6 +55,7 @@ def add_plot_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("dir", metavar="DIR", help="results directory (from `jaxmtt run --out DIR`)")
     p.add_argument(
         "--out",
+        type=out_path(),
         metavar="FIGDIR",
         default=None,
         help="folder for the figures (default: DIR/figures; created if missing)",

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from jaxmtt.cli.common import HelpFormatter, examples
+from jaxmtt.cli.common import HelpFormatter, examples, out_path
 from jaxmtt.experiments.report import (
     default_window,
     parse_window,
@@ -64,7 +64,12 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("dir", metavar="DIR", help="results directory")
-    p.add_argument("--out", default=None, help="where to write the report (default: DIR/report.md)")
+    p.add_argument(
+        "--out",
+        type=out_path("file"),
+        default=None,
+        help="where to write the report (default: DIR/report.md)",
+    )
     p.add_argument(
         "--window",
         default=None,

@@ -12,7 +12,13 @@ import math
 import sys
 from pathlib import Path
 
-from jaxmtt.cli.common import EXIT_TIME_LIMIT, POLICY_NAMES_HELP, HelpFormatter, examples
+from jaxmtt.cli.common import (
+    EXIT_TIME_LIMIT,
+    POLICY_NAMES_HELP,
+    HelpFormatter,
+    examples,
+    out_path,
+)
 from jaxmtt.experiments.executor import (
     TimeLimitExceeded,
     default_workers,
@@ -24,6 +30,7 @@ from jaxmtt.experiments.run import (
     SMALL_RUN,
     TRIALS_MAX,
     check_run_options,
+    duplicate_policy,
     parse_shard,
     run_experiment,
     small_run,
@@ -41,6 +48,9 @@ def _parse_policies(text: str) -> list[str]:
             f"--policy {text!r}: choose a comma-separated list of {list(POLICY_NAMES)} or "
             "'package.module:function' paths"
         )
+    twice = duplicate_policy(names)
+    if twice is not None:
+        raise ValueError(f"--policy {text!r}: {twice}")
     for name in names:  # a custom policy's import path is checked here, before any compile
         try:
             resolve_policy(name)
@@ -230,7 +240,12 @@ def add_run_parser(subparsers) -> None:
         "estimated (from the first trial of each policy on) to take more than H hours in all, "
         "or has taken them; rerun the same command to go on",
     )
-    p.add_argument("--out", default=None, help="output directory (default: print only)")
+    p.add_argument(
+        "--out",
+        type=out_path(),
+        default=None,
+        help="output directory (default: print only)",
+    )
     p.add_argument(
         "--sweep",
         action="append",

@@ -446,6 +446,20 @@ def summarize(
     }
 
 
+def duplicate_policy(policies: Sequence[str]) -> str | None:
+    """Why ``policies`` cannot be run side by side (a name given twice), or None.
+
+    Each policy writes ``OUT/trials/<policy>/`` and one entry of the summary: a repeated name
+    would run the same trials twice into the same files.
+    """
+    seen: set[str] = set()
+    for p in policies:
+        if p in seen:
+            return f"policy {p!r} is given twice: allowed is each policy once"
+        seen.add(p)
+    return None
+
+
 def run_experiment(
     scenario: Scenario,
     policies: Sequence[str],
@@ -471,7 +485,7 @@ def run_experiment(
 
     Args:
         scenario: The scenario.
-        policies: Policy names.
+        policies: Policy names, each once (a repeated name is a ValueError).
         trials: Number of trials (indices ``0 .. trials-1``, or the shard's slice of them), in
             ``[1, TRIALS_MAX]``.
         seed: Experiment seed in ``[0, 2^32 - 1]``; trial ``k`` uses ``trial_key(seed, k)``.
@@ -496,6 +510,9 @@ def run_experiment(
     from jaxmtt.sim.closed_loop import cpu_emitters
 
     check_run_options(trials=trials, seed=seed, workers=workers, batch=batch, max_hours=max_hours)
+    twice = duplicate_policy(policies)
+    if twice is not None:
+        raise ValueError(f"policies {list(policies)}: {twice}")
     if any(p != "base" for p in policies):
         check_fidelity_usable(scenario.planner)
     if backend not in BACKENDS:
