@@ -33,8 +33,8 @@ def test_names_a_new_user_reaches_for():
 
 def test_readme_library_example_uses_only_the_public_api():
     """The README's library example imports nothing but ``jaxmtt`` (and ``jax``), and every
-    ``jaxmtt.<name>`` it uses is in ``jaxmtt.__all__`` (the example itself is not run here: it
-    compiles a 40-epoch trial)."""
+    ``jaxmtt.<name>`` it uses is in ``jaxmtt.__all__`` (the example itself runs in
+    ``tests/test_docs.py``)."""
     import re
     from pathlib import Path
 
