@@ -367,7 +367,8 @@ def test_custom_policy_goes_through_report_merge_verify_and_plot(results_dir, tm
     assert main(["report", str(results_dir), "--out", str(tmp_path / "r.md")]) == 0
     text = capsys.readouterr().out
     rows = [ln for ln in text.splitlines() if ln.startswith(f"| {CUSTOM} |")]
-    assert len(rows) == 3, text  # summary table, paired differences against base, metrics
+    # summary table, paired differences against base, tracking metrics, search and discovery
+    assert len(rows) == 4, text
     (row,) = [r for r in tracking_rows(results) if r["policy"] == CUSTOM]
     cells = [c.strip() for c in rows[2].strip("|").split("|")]
     assert cells[1] == "2" and cells[3].startswith(f"{row['gospa']:.2f}")

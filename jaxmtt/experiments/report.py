@@ -10,8 +10,9 @@ epoch; and
 the planning time per decision, estimated as the policy's time per epoch minus the base policy's
 (the base policy does the same sensing, tracking and consensus without planning). Then a table of
 tracking metrics (GOSPA with its localisation / missed / false parts beside OSPA, label switches
-and fragmentations; :mod:`.tracking_report`), the total wall time, the machine and the JAX
-devices.
+and fragmentations; :mod:`.tracking_report`), a table of search and discovery (time to first
+detection, targets found and held, and with a search map its calibration; :mod:`.search_report`),
+the total wall time, the machine and the JAX devices.
 """
 
 from __future__ import annotations
@@ -258,6 +259,7 @@ def report_markdown(results: Results, window: tuple[float, float] | None | str =
                 win = f" {_fmt_ci(*mean_ci95(d_win)) if n and d_win.size else 'n/a'} |"
             lines.append(f"| {p} | {n} | {_fmt_ci(*mean_ci95(d_all)) if n else 'n/a'} |{win}")
     lines += tracking_section(results)
+    lines += search_section(results)
     machine = _as_dict(s.get("machine"))
     ex = _as_dict(s.get("execution"))
     lines += [
@@ -284,6 +286,13 @@ def tracking_section(results: Results) -> list[str]:
     from jaxmtt.experiments.tracking_report import tracking_markdown
 
     return tracking_markdown(results)
+
+
+def search_section(results: Results) -> list[str]:
+    """Time to first detection, targets found and held, map calibration (:mod:`.search_report`)."""
+    from jaxmtt.experiments.search_report import search_markdown
+
+    return search_markdown(results, after=HELD_AFTER)
 
 
 def _as_dict(v: Any) -> dict[str, Any]:

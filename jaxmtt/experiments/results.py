@@ -104,21 +104,28 @@ class Results:
             )
         return self._read(path)
 
-    def arrays(self, policy: str, trial: int, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    def arrays(
+        self, policy: str, trial: int, names: tuple[str, ...], *, optional: tuple[str, ...] = ()
+    ) -> dict[str, np.ndarray]:
         """Some arrays of one finished trial, checked like :meth:`trial` (only ``names`` decoded).
+
+        ``optional`` names arrays that only some trial files hold (e.g. a search map's): those
+        the file has are decoded too, the others are left out of the result.
 
         Raises:
             ValueError: The file is damaged or lacks one of ``names``.
         """
-        return self._read(self.trial_path(policy, trial), names)
+        return self._read(self.trial_path(policy, trial), names, optional)
 
-    def _read(self, path: Path, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    def _read(
+        self, path: Path, names: tuple[str, ...] | None = None, optional: tuple[str, ...] = ()
+    ) -> dict[str, np.ndarray]:
         if self.manifest is None:
-            return read_npz(path, names)
+            return read_npz(path, names, optional=optional)
         why, data = check_trial_file(self.root, self.manifest, path)
         if why is not None:
             raise ValueError(f"{path}: {why}; {recompute_hint(self.root)}")
-        return read_npz(path, names, data=data)
+        return read_npz(path, names, data=data, optional=optional)
 
     def ospa_fleet(self, policy: str) -> np.ndarray:
         """Fleet OSPA ``[n_trials, E]`` of every finished trial of ``policy`` (trial order).
@@ -198,9 +205,16 @@ NPZ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.
 
 
 def read_npz(
-    path: Path, names: tuple[str, ...] | None = None, *, data: bytes | None = None
+    path: Path,
+    names: tuple[str, ...] | None = None,
+    *,
+    data: bytes | None = None,
+    optional: tuple[str, ...] = (),
 ) -> dict[str, np.ndarray]:
     """The arrays of a trial file (all, or ``names``); ``data``: its bytes, already read.
+
+    With ``names``, the ``optional`` arrays that the file holds are read too (a missing one is
+    no error).
 
     Raises:
         ValueError: The file is missing, damaged or lacks one of ``names`` (the message names
@@ -215,6 +229,8 @@ def read_npz(
                     f"{', '.join(z.files) or 'none'}); delete it and rerun `jaxmtt run` into its "
                     "directory to recompute it"
                 )
+            if names is not None:
+                names = (*names, *(k for k in optional if k in z.files and k not in names))
             return {k: np.asarray(z[k]) for k in (names or z.files)}
     except ValueError as exc:
         if str(exc).startswith(f"{path}: "):
