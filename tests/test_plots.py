@@ -208,7 +208,8 @@ def test_plot_command_writes_every_figure(results_dir, tmp_path, capsys):
     out = tmp_path / "figs"
     assert main(["plot", str(results_dir), "--out", str(out), "--dpi", "60"]) == 0
     printed = capsys.readouterr().out.split()
-    names = {"scenario", "ospa", "trial_base_00000", "metrics", "ospa_uavs_base"}
+    # no search map in the parking lot: held, but no calibration or search_map figure
+    names = {"scenario", "ospa", "trial_base_00000", "metrics", "ospa_uavs_base", "held"}
     expected = {f"{n}.{f}" for n in names for f in ("png", "pdf")} | {"trial_base_00000.gif"}
     assert {p.split("/")[-1] for p in printed} == expected
     assert {p.name for p in out.iterdir()} == expected
@@ -228,6 +229,7 @@ def test_plot_command_writes_every_figure(results_dir, tmp_path, capsys):
         "trial_base_00001.png",
         "metrics.png",
         "ospa_uavs_base.png",
+        "held.png",
     }
 
 
@@ -390,6 +392,7 @@ def test_custom_policy_goes_through_report_merge_verify_and_plot(results_dir, tm
         "metrics.png",
         f"trial_{stem}_00000.png",
         f"ospa_uavs_{stem}.png",
+        "held.png",
     }
     # an import path that does not resolve is refused before anything runs
     capsys.readouterr()

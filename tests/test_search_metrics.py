@@ -4,7 +4,7 @@ Every metric is checked against an independent loop written here (plain Python o
 agents, tracks and targets) on synthetic trial arrays, not a simulation: first detection (with
 a never-found target and a target that never exists), targets found and held, the per-agent
 held rule, and the map calibration with and without the optional map arrays. The report tables
-are read from a synthetic results directory.
+are read from a synthetic results directory; the figures are drawn from synthetic series.
 """
 
 import dataclasses
@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 import pytest
+from matplotlib.image import AxesImage
+from matplotlib.patches import Rectangle
 
 from jaxmtt.config.builtin_scenarios import builtin
 from jaxmtt.experiments.results import load_results
@@ -257,3 +259,70 @@ def test_report_tables_with_and_without_a_map(tmp_path):
     res = _results_dir(tmp_path / "b", {"base": [False]})
     text = "\n".join(search_markdown(res))
     assert "calibration" not in text and "| base | 1 |" in text
+
+
+def test_held_and_calibration_figures_draw_the_series(tmp_path):
+    from jaxmtt.plots.figures import save_figure
+    from jaxmtt.plots.search_figures import calibration_figure, held_figure
+
+    ms = [trial_search_metrics(_trial(seed), SPE, PERIOD) for seed in range(3)]
+    t = PERIOD * np.arange(1, 7)
+    series = {
+        "base": metrics_series(ms, 6),
+        "greedy": metrics_series([trial_search_metrics(_trial(0, with_map=False), SPE, PERIOD)], 6),
+    }
+    fig = held_figure(series, t, handoff=(1.0, 2.0))
+    held_ax, found_ax = fig.axes
+    (line,) = [ln for ln in held_ax.get_lines() if ln.get_gid() == "held-base"]
+    np.testing.assert_allclose(line.get_ydata(), np.mean([m.frac_held for m in ms], axis=0))
+    (line,) = [ln for ln in found_ax.get_lines() if ln.get_gid() == "found-greedy"]
+    np.testing.assert_allclose(line.get_ydata(), ms[0].frac_found)
+    assert [p.name for p in save_figure(fig, tmp_path / "held", ("png",), dpi=40)] == ["held.png"]
+    fig = calibration_figure(series, t)
+    agent_ax, fleet_ax = fig.axes
+    gids = {ln.get_gid() for ln in agent_ax.get_lines()}
+    assert {"mass_agent-base", "unheld_agent-base"} <= gids and "mass_agent-greedy" not in gids
+    (line,) = [ln for ln in fleet_ax.get_lines() if ln.get_gid() == "mass_fleet-base"]
+    np.testing.assert_allclose(line.get_ydata(), np.mean([m.mass_fleet for m in ms], axis=0))
+    assert save_figure(fig, tmp_path / "cal", ("png",), dpi=40)[0].stat().st_size > 1000
+    with pytest.raises(ValueError, match="no trial has a search map"):
+        calibration_figure({"greedy": series["greedy"]}, t)
+
+
+def test_search_snapshots_figure_on_a_hand_made_trial(tmp_path):
+    from jaxmtt.plots.figures import save_figure
+    from jaxmtt.plots.search_figures import search_snapshots_figure
+
+    a = _trial(0)
+    extent, fov = (-10.0, 130.0, -20.0, 120.0), [20.0, 30.0]
+    fig = search_snapshots_figure(a, extent=extent, fov=fov, steps_per_epoch=SPE, period=PERIOD)
+    maps = [ax for ax in fig.axes if ax.get_images()]
+    assert len(maps) == 4  # 4 epochs spread from the first to the last: 0, 2, 3, 5
+    for ax, e in zip(maps, (0, 2, 3, 5), strict=True):
+        (img,) = [im for im in ax.get_images() if isinstance(im, AxesImage)]
+        assert img.get_gid() == f"search-map-{e}"
+        np.testing.assert_array_equal(img.get_array(), a["search_map"][e])
+        assert tuple(img.get_extent()) == extent and img.origin == "lower"
+        s = (e + 1) * SPE
+        for i in range(2):
+            (sq,) = [p for p in ax.patches if p.get_gid() == f"fov-{i}-{e}"]
+            assert isinstance(sq, Rectangle) and sq.get_width() == sq.get_height() == fov[i]
+            np.testing.assert_allclose(sq.get_xy(), a["agent_pos"][s, i] - fov[i] / 2)
+            (tr,) = [ln for ln in ax.get_lines() if ln.get_gid() == f"track-{i}-{e}"]
+            ok = a["tracks_status"][e, i] == CONF
+            np.testing.assert_array_equal(tr.get_xdata(), a["tracks_mean"][e, i, ok, 0])
+        (truth,) = [ln for ln in ax.get_lines() if ln.get_gid() == f"truth-{e}"]
+        assert len(truth.get_xdata()) == int(a["truth_exists"][s].sum())
+    assert save_figure(fig, tmp_path / "snap", ("png",), dpi=40)[0].stat().st_size > 1000
+    fig = search_snapshots_figure(
+        a, extent=extent, fov=fov, steps_per_epoch=SPE, period=PERIOD, epochs=[1]
+    )
+    assert len([ax for ax in fig.axes if ax.get_images()]) == 1
+    with pytest.raises(ValueError, match="lack search_map"):
+        search_snapshots_figure(
+            _trial(0, with_map=False), extent=extent, fov=fov, steps_per_epoch=SPE, period=PERIOD
+        )
+    with pytest.raises(ValueError, match="epochs"):
+        search_snapshots_figure(
+            a, extent=extent, fov=fov, steps_per_epoch=SPE, period=PERIOD, epochs=[6]
+        )

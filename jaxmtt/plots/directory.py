@@ -14,6 +14,11 @@ Files written to ``out`` (default ``DIR/figures``), one per format for the figur
 * ``ospa.<fmt>``: fleet OSPA over time of every policy in DIR (fig. 3);
 * ``metrics.<fmt>``: OSPA beside GOSPA and its missed / false parts, every policy;
 * ``ospa_uavs_<policy>.<fmt>``: the chosen policy's OSPA of each UAV's picture;
+* ``held.<fmt>``: the fraction of the targets held and found over time, every policy;
+* ``calibration.<fmt>`` (only when some trial has a search map): the map's ``Σ λ`` against the
+  true number of targets not held, every policy with a map;
+* ``search_map_<policy>_<trial>.<fmt>`` (only when the chosen trial has a search map): its map
+  at four epoch ends, with UAVs, FoVs, tracks and targets;
 * ``trial_<policy>_<trial>.gif``: the chosen trial, one frame per epoch (unless ``gif=False``,
   ``--no-gif``).
 
@@ -189,6 +194,7 @@ def write_figures(
     done(figures.save_figure(fig, out / "metrics", formats, dpi=dpi))
     fig = metrics_figures.agent_ospa_figure(results, policy, handoff=handoff)
     done(figures.save_figure(fig, out / f"ospa_uavs_{file_stem(policy)}", formats, dpi=dpi))
+    _search_figures(results, arrays, policy, trial, out, formats, dpi, handoff, done)
 
     if gif:
         frames = scenario.sim.epochs
@@ -210,6 +216,36 @@ def write_figures(
         done([gif])
         print(f"GIF written in {time.perf_counter() - t1:.1f} s", file=sys.stderr)
     print(f"figures written in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+
+
+def _search_figures(results, arrays, policy, trial, out, formats, dpi, handoff, done) -> None:
+    """``held``, and with a search map ``calibration`` and ``search_map_<policy>_<trial>``."""
+    import numpy as np
+
+    from jaxmtt.experiments.search_report import search_series
+    from jaxmtt.plots import figures, search_figures
+
+    sc = results.scenario
+    t = sc.sim.period * (np.arange(sc.sim.epochs) + 1)
+    series = {p: search_series(results, p) for p in results.policies}
+    fig = search_figures.held_figure(series, t, handoff=handoff)
+    done(figures.save_figure(fig, out / "held", formats, dpi=dpi))
+    if any(s["mass_agent"].shape[0] or s["mass_fleet"].shape[0] for s in series.values()):
+        fig = search_figures.calibration_figure(series, t, handoff=handoff)
+        done(figures.save_figure(fig, out / "calibration", formats, dpi=dpi))
+    if "search_map" in arrays:
+        fig = search_figures.search_snapshots_figure(
+            arrays,
+            extent=(*sc.map.x_range, *sc.map.y_range),
+            fov=[a.sensor.fov for a in sc.agents],
+            steps_per_epoch=sc.sim.steps_per_epoch,
+            period=sc.sim.period,
+            map_cfg=sc.map,
+            title=f"{policy}, trial {trial}: search map of undetected targets (cellwise minimum "
+            "over agents)",
+        )
+        stem = out / f"search_map_{file_stem(policy)}_{trial:05d}"
+        done(figures.save_figure(fig, stem, formats, dpi=dpi))
 
 
 def _plot_sweep(root: Path, doc: dict, out: Path, formats: Sequence[str], dpi: int) -> None:
