@@ -42,7 +42,10 @@ def add_plot_parser(subparsers: argparse._SubParsersAction) -> None:
         "the scenario (paper fig. 1), one trial's UAV paths, FoVs and tracks (fig. 2), the fleet "
         "OSPA over time of every policy with 95% confidence bands (fig. 3), OSPA beside GOSPA "
         "and its missed / false parts (metrics), the chosen policy's OSPA per UAV "
-        "(ospa_uavs_<policy>), and an animated GIF of the trial (one frame per epoch). For the "
+        "(ospa_uavs_<policy>), the fraction of the targets held and found over time (held), "
+        "with a search map its calibration (calibration) and the chosen trial's map at four "
+        "instants (search_map_<policy>_<trial>), and an animated GIF of the trial (one frame per "
+        "epoch). For the "
         "parking-lot and forest scenarios (the same routes) the OSPA figures shade the paper's "
         "target hand-off window, t = 15-35 s. The paths written are printed.",
         formatter_class=HelpFormatter,

@@ -55,7 +55,8 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> None:
         "the paper's scenarios: their hand-off window t = 15..35 s) with 95% "
         "confidence intervals, time per trial, per epoch and per decision, compile time, trials; "
         "GOSPA with its localisation / missed / false parts beside OSPA, label switches and "
-        "fragmentations per trial (docs/metrics.md); then the total wall time, the machine and "
+        "fragmentations per trial; time to first detection, targets found and held, and with a "
+        "search map its calibration (docs/metrics.md); then the total wall time, the machine and "
         "the JAX devices. Printed as Markdown and written to DIR/report.md.",
         formatter_class=HelpFormatter,
         epilog=examples(
