@@ -63,7 +63,7 @@ from _common import (
 from jaxmtt.config import RouteConfig
 from jaxmtt.config.toml_io import load_scenario
 from jaxmtt.filters.jpda import MAX_EXACT_MEASUREMENTS
-from jaxmtt.fleet import FleetState, fleet_params
+from jaxmtt.fleet import FleetState, fleet_params, initial_state
 from jaxmtt.planning.policies import make_policy
 from jaxmtt.tracks.management import empty_table
 from jaxmtt.types import CONFIRMED, AgentState
@@ -174,7 +174,11 @@ def synthetic_state(scenario) -> FleetState:
     tables = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *a.shape)), t)
     pos = jnp.asarray([a.start for a in scenario.agents], jnp.float32)
     agents = AgentState(pos=pos, theta=jnp.zeros(n, jnp.float32), vel=jnp.zeros((n, 2)))
-    return FleetState(agents, tables, jnp.zeros(n, jnp.int32), jnp.zeros((n, 2), jnp.float32))
+    # with an undetected-target map ([search]): every agent's map at its prior
+    maps = initial_state(scenario).search
+    return FleetState(
+        agents, tables, jnp.zeros(n, jnp.int32), jnp.zeros((n, 2), jnp.float32), maps
+    )
 
 
 def complete_graph(scenario) -> bool:
@@ -336,9 +340,13 @@ def plot(doc, path: Path) -> None:
     print(f"wrote {path}")
 
 
-def run_swarm(repeats: int, budget_s: float, quick: bool) -> dict:
-    """Compile and time :data:`SWARM_VARIANTS` on the ``swarm`` built-in (``--swarm``)."""
-    sc = load_scenario("swarm")
+def run_swarm(repeats: int, budget_s: float, quick: bool, scenario: str = "swarm") -> dict:
+    """Compile and time :data:`SWARM_VARIANTS` on the ``swarm`` built-in (``--swarm``).
+
+    ``scenario``: a built-in name or a scenario file with the swarm's shape (e.g.
+    ``docs/results/scenarios/swarm-search.toml``: the same decision with the search term).
+    """
+    sc = load_scenario(scenario)
     if quick:
         sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, **QUICK_PLANNER))
     state = synthetic_state(sc)
@@ -388,6 +396,12 @@ def main(argv=None) -> int:
     ap.add_argument("--axis-budget", type=float, default=120.0, help="s of timed rounds per axis")
     ap.add_argument("--plot", default=None, help="PNG path (default: scaling.png next to --out)")
     ap.add_argument(
+        "--scenario",
+        default="swarm",
+        help="with --swarm: the scenario (built-in or file; default swarm), e.g. "
+        "docs/results/scenarios/swarm-search.toml for the decision with the search term",
+    )
+    ap.add_argument(
         "--swarm",
         action="store_true",
         help="time the swarm built-in (24 x 64) instead of the axes; "
@@ -397,7 +411,9 @@ def main(argv=None) -> int:
     if args.swarm:
         repeats = min(args.repeats, 3) if args.quick else args.repeats
         t0 = time.perf_counter()
-        res = run_swarm(repeats, 5.0 if args.quick else args.axis_budget, args.quick)
+        res = run_swarm(
+            repeats, 5.0 if args.quick else args.axis_budget, args.quick, args.scenario
+        )
         print_table(
             ["variant", "compile s", "median ms", "p10 ms", "p90 ms"],
             [
