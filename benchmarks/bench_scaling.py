@@ -176,9 +176,7 @@ def synthetic_state(scenario) -> FleetState:
     agents = AgentState(pos=pos, theta=jnp.zeros(n, jnp.float32), vel=jnp.zeros((n, 2)))
     # with an undetected-target map ([search]): every agent's map at its prior
     maps = initial_state(scenario).search
-    return FleetState(
-        agents, tables, jnp.zeros(n, jnp.int32), jnp.zeros((n, 2), jnp.float32), maps
-    )
+    return FleetState(agents, tables, jnp.zeros(n, jnp.int32), jnp.zeros((n, 2), jnp.float32), maps)
 
 
 def complete_graph(scenario) -> bool:
@@ -411,9 +409,7 @@ def main(argv=None) -> int:
     if args.swarm:
         repeats = min(args.repeats, 3) if args.quick else args.repeats
         t0 = time.perf_counter()
-        res = run_swarm(
-            repeats, 5.0 if args.quick else args.axis_budget, args.quick, args.scenario
-        )
+        res = run_swarm(repeats, 5.0 if args.quick else args.axis_budget, args.quick, args.scenario)
         print_table(
             ["variant", "compile s", "median ms", "p10 ms", "p90 ms"],
             [
