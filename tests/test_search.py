@@ -21,7 +21,7 @@ from jaxmtt.config import ConfigError, SearchConfig, builtin
 from jaxmtt.fleet import FleetState, fleet_params, initial_state
 from jaxmtt.planning.belief import Belief, PlanInputs
 from jaxmtt.planning.policies import base_policy_decide, make_policy
-from jaxmtt.planning.qvalue import q_values_from_samples
+from jaxmtt.planning.qvalue import plan_values_from_samples, q_values_from_samples
 from jaxmtt.search.map import (
     cell_centres,
     fuse_maps,
@@ -304,6 +304,28 @@ def test_search_term_matches_numpy(x64, impl, search, comm_range):
     )
     assert np.ptp(want - plain) > 1.0  # the term separates the candidates
     np.testing.assert_allclose(got, want, rtol=1e-9)
+
+
+_PLAN = jax.jit(plan_values_from_samples, static_argnames=("scenario", "impl"))
+
+
+@pytest.mark.jitted
+def test_search_term_of_nbo_plans_matches_numpy(x64):
+    """NBO's multi-period plans with a ``planned`` mask (agent 1 flies its base policy) on the
+    nominal-style single trajectory, fused kernel, per-agent path."""
+    sc = _q_world("map", "gospa", 22.0)
+    inputs, win = _inputs(sc, _rng_map(7))
+    trajs = _trajs(sc)[:1]
+    rng = np.random.default_rng(8)
+    plans = rng.uniform(-4.0, 4.0, size=(4, 3, 3, 2))
+    planned = np.array([[True, False, True]] * 3)
+    got = _PLAN(
+        jnp.asarray(trajs), None, inputs, jnp.asarray(plans), jnp.asarray(planned), scenario=sc
+    )
+    want = ref.plan_values(
+        trajs, MEAN, COV, VALID, START, plans, sc, planned, window=_numpy_window(win, sc, True)
+    )
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-9)
 
 
 @pytest.mark.jitted

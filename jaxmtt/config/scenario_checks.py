@@ -107,6 +107,20 @@ def suspicious_settings(scenario: Scenario, written: Mapping[str, Any]) -> list[
             "(each trial draws its own truth from the experiment seed and its index); remove "
             "it, or set per_trial = false to share one truth drawn from truth_seed"
         )
+    pl = scenario.planner
+    if pl.search == "map" and pl.coverage != "hover":
+        out.append(
+            f'planner.coverage = "{pl.coverage}" is ignored with planner.search = "map" (an '
+            "agent with nothing near flies toward the map's mass); remove it, or choose another "
+            "planner.search"
+        )
+    sc = scenario.search
+    if sc.enabled and pl.search != "map" and pl.search_reward == "none":
+        out.append(
+            "search: the undetected-target map is kept but nothing reads it (planner.search is "
+            f'"{pl.search}" and planner.search_reward "none"); set planner.search = "map" or '
+            'search_reward = "gospa", or remove [search]'
+        )
     k, b = scenario.num_targets, scenario.planner.belief_tracks
     if b < k and scenario.planner.belief_select != "near":  # "near": a local belief, by design
         out.append(
