@@ -151,7 +151,15 @@ def choose_cell(
     """
     dist = jnp.sqrt(dx * dx + dy * dy)
     score = detectable / (1.0 + dist / (v0 * period))
-    return jnp.argmax(score, axis=axis), jnp.max(score, axis=axis) > 0
+    # argmax as two plain reductions (the best score, then the lowest index holding it): XLA
+    # CPU runs jnp.argmax's (value, index) reduction as a scalar loop, 8x slower here
+    ax = 0 if axis is None else axis
+    if axis is None:
+        score = score.ravel()
+    best = jnp.max(score, axis=ax, keepdims=True)
+    iota = jax.lax.broadcasted_iota(jnp.int32, score.shape, ax)
+    idx = jnp.min(jnp.where(score == best, iota, score.shape[ax]), axis=ax)
+    return idx, jnp.squeeze(best, ax) > 0
 
 
 def map_target_offset(

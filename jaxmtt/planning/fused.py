@@ -166,18 +166,29 @@ def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl, cells=None):
     else:
         near, has_near = choose_track(dist, tr_om, valid, d0, "none", axis=1)
         anyt, has_any = choose_track(dist, tr_om, valid, d0, "uncertain", axis=1)
-        cx, cy, det = cells
-        cdx, cdy = cx[None] - px[:, None, :], cy[None] - py[:, None, :]  # [n, C, B]
-        c, has_cell = choose_cell(cdx, cdy, det[None], params.v0[:, None, None], tau, axis=1)
-        sdx = jnp.where(
-            has_near, _pick(dx, near), jnp.where(has_cell, _pick(cdx, c), _pick(dx, anyt))
-        )
-        sdy = jnp.where(
-            has_near, _pick(dy, near), jnp.where(has_cell, _pick(cdy, c), _pick(dy, anyt))
-        )
+        cdx, cdy, has_cell = _cell_offsets(cells, px, py, params.v0, tau)
+        sdx = jnp.where(has_near, _pick(dx, near), jnp.where(has_cell, cdx, _pick(dx, anyt)))
+        sdy = jnp.where(has_near, _pick(dy, near), jnp.where(has_cell, cdy, _pick(dy, anyt)))
         has = has_near | has_cell | has_any
     sd = jnp.sqrt(sdx * sdx + sdy * sdy)
     return base_velocity_entries(sdx, sdy, sd, has, params.v0[:, None], tau, pl.base_policy_sign)
+
+
+def _cell_offsets(cells, px, py, v0, tau):
+    """Every agent's offset to its :func:`choose_cell` cell ``[n, B]`` and whether it has one.
+
+    One agent at a time on ``[C, B]`` arrays (cells leading, reduced over the leading axis; a
+    reduce over the middle axis of ``[n, C, B]`` compiles to a slow loop on CPU, 8x here), the
+    chosen centre read from the window's ``[C]`` table.
+    """
+    cx, cy, det = cells
+    out_x, out_y, out_has = [], [], []
+    for i in range(px.shape[0]):
+        c, has = choose_cell(cx - px[i][None], cy - py[i][None], det, v0[i], tau, axis=0)
+        out_x.append(jnp.take(cx[:, 0], c) - px[i])
+        out_y.append(jnp.take(cy[:, 0], c) - py[i])
+        out_has.append(has)
+    return jnp.stack(out_x), jnp.stack(out_y), jnp.stack(out_has)
 
 
 def _pick(x, idx):
