@@ -49,6 +49,8 @@ class FleetParams(NamedTuple):
         Q: Target process noise over one sensing step.
         bounds: The map ``(x_min, x_max, y_min, y_max)`` (for the coverage pattern).
         search: The undetected-target map's grid (``None`` without ``[search]`` cells).
+        regions: Every agent's sweep region ``[n, 4]``, rows ``(x0, x1, y0, y1)``, for the
+            lawnmower coverage (:func:`sweep_regions`; ``None``: the whole map, ``bounds``).
     """
 
     cams: CameraParams
@@ -60,6 +62,48 @@ class FleetParams(NamedTuple):
     Q: Float[Array, "4 4"]
     bounds: Float[Array, "4"]
     search: SearchGrid | None = None
+    regions: Float[Array, "n 4"] | None = None
+
+
+def sweep_regions(starts: Float[Array, "n 2"], bounds: Float[Array, "4"]) -> Float[Array, "n 4"]:
+    """Every agent's sweep region from the agents' starts: the rectangle of its own start.
+
+    For each axis, agent ``i``'s region runs from the midpoint to the nearest other start
+    below it to the midpoint to the nearest start above it (or to the map's border where
+    there is none), counting only the starts that lie more along that axis than across it
+    (``|dy| < |dx|`` for the x limits, ``|dx| < |dy|`` for the y limits: the 45-degree cones
+    to the sides and above and below). The result is clipped to the map.
+
+    For starts on a regular grid (any spacing per axis, the starts at the cell centres: the
+    ``swarm`` built-in's 6 x 4 over 400 x 300 m) the regions are exactly the grid's cells: the
+    nearest start in a side cone is the next one in the row (or one with the same offset along
+    the axis). For irregular starts the rectangles follow the same rule but need not tile the
+    map: they can overlap or leave gaps (they are not a Voronoi partition), and two agents
+    that start on the same point get the same region. Plain ``jnp`` on the starts and the map
+    (both may be traced numbers, :mod:`jaxmtt.numbers`).
+
+    Args:
+        starts: The agents' start positions.
+        bounds: The map ``(x_min, x_max, y_min, y_max)``.
+
+    Returns:
+        The regions ``[n, 4]``, rows ``(x0, x1, y0, y1)``.
+    """
+    starts = jnp.asarray(starts)
+    bounds = jnp.asarray(bounds, starts.dtype)
+    d = starts[None, :, :] - starts[:, None, :]  # [i, j, axis]: start j seen from start i
+    ad = jnp.abs(d)
+    mid = 0.5 * (starts[None, :, :] + starts[:, None, :])
+    limits = []
+    for axis in (0, 1):
+        cone = ad[..., 1 - axis] < ad[..., axis]  # more along this axis than across it
+        lo_b, hi_b = bounds[2 * axis], bounds[2 * axis + 1]
+        below = cone & (d[..., axis] < 0)
+        above = cone & (d[..., axis] > 0)
+        lo = jnp.max(jnp.where(below, mid[..., axis], lo_b), axis=1)
+        hi = jnp.min(jnp.where(above, mid[..., axis], hi_b), axis=1)
+        limits += [jnp.clip(lo, lo_b, hi_b), jnp.clip(hi, lo_b, hi_b)]
+    return jnp.stack(limits, axis=-1)
 
 
 class FleetState(NamedTuple):
@@ -118,6 +162,8 @@ def fleet_params(
     occ = OcclusionMap(
         occ.rects.astype(dtype), occ.polys.astype(dtype), jnp.asarray(occ.circles, dtype)
     )
+    bounds = jnp.asarray([*scenario.map.x_range, *scenario.map.y_range], dtype)
+    starts = jnp.asarray([a.start for a in agents], dtype)
     return FleetParams(
         cams=CameraParams(
             fov=jnp.asarray([a.sensor.fov for a in agents], dtype),
@@ -130,8 +176,9 @@ def fleet_params(
         occ=occ,
         F=jnp.asarray(F, dtype),
         Q=jnp.asarray(Q, dtype),
-        bounds=jnp.asarray([*scenario.map.x_range, *scenario.map.y_range], dtype),
+        bounds=bounds,
         search=search_grid(scenario, occ, dtype),
+        regions=sweep_regions(starts, bounds),
     )
 
 

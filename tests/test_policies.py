@@ -205,6 +205,126 @@ def test_coverage_bounce_flies_and_reflects_at_the_border():
     np.testing.assert_allclose(np.asarray(decide(None, with_track, params))[0], 0.0, atol=1e-6)
 
 
+def test_sweep_regions_of_the_swarm_grid_are_its_cells():
+    """The lawnmower's regions of the swarm's 6 x 4 grid of starts are the grid's cells (a
+    numpy reference), also with the numbers traced (``jax.jit``), and ``fleet_params`` holds
+    them; starts not on a grid get the rule's rectangles (here: bands of a column)."""
+    from jaxmtt.config.builtin_scenarios import SWARM_GRID, SWARM_X, SWARM_Y
+    from jaxmtt.fleet import sweep_regions
+
+    sc = load_scenario("swarm")
+    starts = np.asarray([a.start for a in sc.agents], np.float32)
+    bounds = np.asarray([*SWARM_X, *SWARM_Y], np.float32)
+    (cols, rows), w, h = SWARM_GRID, SWARM_X[1] / SWARM_GRID[0], SWARM_Y[1] / SWARM_GRID[1]
+    cells = np.asarray(
+        [[c * w, (c + 1) * w, r * h, (r + 1) * h] for r in range(rows) for c in range(cols)]
+    )
+    np.testing.assert_allclose(np.asarray(sweep_regions(starts, bounds)), cells, atol=1e-4)
+    traced = jax.jit(sweep_regions)(jnp.asarray(starts), jnp.asarray(bounds))
+    np.testing.assert_allclose(np.asarray(traced), cells, atol=1e-4)
+    params = fleet_params(sc, map_circles=jnp.zeros((1, 3), jnp.float32))
+    np.testing.assert_allclose(np.asarray(params.regions), cells, atol=1e-4)
+    # parking: three starts one above the other (more along y than x): three bands of the map
+    pk = load_scenario("parking")
+    np.testing.assert_allclose(
+        np.asarray(fleet_params(pk).regions),
+        [[-40, 100, -20, 20.5], [-40, 100, 20.5, 40.5], [-40, 100, 40.5, 80]],
+        atol=1e-5,
+    )
+
+
+def _fly_lawnmower(regions, fov, starts, *, v0=5.0, period=1.0, epochs=400):
+    """Plain numpy Euler steps of the jitted lawnmower velocity (every agent at once)."""
+    from jaxmtt.planning.base_policy import lawnmower_velocity
+
+    f = jax.jit(jax.vmap(lambda p, r, s: lawnmower_velocity(p, r, s, v0=v0, period=period)))
+    pos = np.asarray(starts, np.float32)
+    traj, vels = [], []
+    for _ in range(epochs):
+        v = np.asarray(f(jnp.asarray(pos), jnp.asarray(regions), jnp.asarray(fov)))
+        traj.append(pos)
+        vels.append(v)
+        pos = (pos + period * v).astype(np.float32)
+    return np.stack(traj, 1), np.stack(vels, 1)  # [n, epochs, 2]
+
+
+@pytest.mark.jitted
+def test_lawnmower_sweeps_its_region_row_by_row():
+    """Flown for 400 periods, every agent sweeps its rows in order (its start's row, the next,
+    ..., the last, back to row 0, ...) along the row centres, at most at ``v0``, never leaving
+    its region, and its camera sees every point of the region. The swarm's 24 cells (rows of
+    the FoV 20, 22, 25 m: 4 rows), and two odd regions: 6 rows of a wide, low one (FoV 10 m)
+    and a region lower than the FoV (2 rows)."""
+    from jaxmtt.fleet import sweep_regions
+    from jaxmtt.planning.base_policy import lawnmower_rows
+
+    sc = load_scenario("swarm")
+    starts = np.asarray([a.start for a in sc.agents], np.float32)
+    regions = np.asarray(sweep_regions(starts, np.asarray([0, 400, 0, 300], np.float32)))
+    fov = np.asarray([a.sensor.fov for a in sc.agents], np.float32)
+    regions = np.concatenate([regions, [[500, 600, 0, 50], [700, 760, 0, 12]]]).astype(np.float32)
+    fov = np.concatenate([fov, [10.0, 20.0]]).astype(np.float32)
+    starts = np.concatenate([starts, [[550, 30], [730, 6]]]).astype(np.float32)
+    v0, period = 5.0, 1.0
+    traj, vels = _fly_lawnmower(regions, fov, starts, v0=v0, period=period)
+    speed = np.linalg.norm(vels, axis=-1)
+    assert speed.max() <= v0 * (1 + 1e-5)
+    for i, ((x0, x1, y0, y1), s) in enumerate(zip(regions, fov, strict=True)):
+        p = traj[i]
+        tol = 1e-3
+        assert p[:, 0].min() >= x0 - tol and p[:, 0].max() <= x1 + tol, i
+        assert p[:, 1].min() >= y0 - tol and p[:, 1].max() <= y1 + tol, i
+        R, hr = (float(a) for a in lawnmower_rows(jnp.asarray(regions[i]), jnp.asarray(s)))
+        R = int(R)
+        assert R % 2 == 0 and hr <= s + 1e-4
+        # the rows swept (flying along x on a row's centre), in the order flown
+        centres = y0 + (np.arange(R) + 0.5) * hr
+        k = np.argmin(np.abs(p[:, 1:2] - centres[None]), axis=1)
+        on = (np.abs(p[:, 1] - centres[k]) < 1e-3) & (np.abs(vels[i, :, 0]) > 0)
+        seq = [int(r) for j, r in enumerate(k[on]) if j == 0 or r != k[on][j - 1]]
+        assert len(seq) >= 2 * R, (i, seq)
+        assert all(b == (a + 1) % R for a, b in zip(seq, seq[1:], strict=False)), (i, seq)
+        # even rows fly +x, odd rows -x
+        vx = vels[i, on, 0]
+        assert np.all(np.where(k[on] % 2 == 0, vx > 0, vx < 0)), i
+        # the camera (side s, centred on the agent) has seen every point of the region
+        gx, gy = np.meshgrid(np.linspace(x0, x1, 41), np.linspace(y0, y1, 41))
+        pts = np.stack([gx.ravel(), gy.ravel()], -1)
+        cheb = np.max(np.abs(pts[:, None, :] - p[None, :, :]), axis=-1).min(axis=1)
+        assert cheb.max() <= s / 2 + 1e-3, (i, cheb.max())
+
+
+@pytest.mark.jitted
+def test_lawnmower_coverage_only_for_agents_without_tracks():
+    """``coverage = "lawnmower"``: an agent with a confirmed track flies the paper's base policy
+    as with ``"hover"``; one with none sweeps its region; the pure sweep
+    (``lawnmower_decide``) sweeps whatever the tracks."""
+    from jaxmtt.planning.base_policy import lawnmower_velocity
+    from jaxmtt.planning.policies import lawnmower_decide
+
+    sc = load_scenario("parking")
+    lawn = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, coverage="lawnmower"))
+    params = fleet_params(sc)
+    st = _lone_track_state(sc, (40.0, 20.0))
+    status = np.asarray(st.tables.status).copy()
+    status[2] = 0  # agent 2 holds no track at all
+    st = st._replace(tables=st.tables._replace(status=jnp.asarray(status)))
+    u_hover = np.asarray(jax.jit(base_policy_decide(sc))(None, st, params))
+    u_lawn = np.asarray(jax.jit(base_policy_decide(lawn))(None, st, params))
+    np.testing.assert_allclose(u_lawn[:2], u_hover[:2], atol=1e-6)
+    assert np.all(np.linalg.norm(u_lawn[:2], axis=1) > 4.9)  # toward the track
+    np.testing.assert_allclose(u_hover[2], 0.0, atol=1e-6)
+    sweep = np.asarray(
+        jax.vmap(lambda p, r, s: lawnmower_velocity(p, r, s, v0=5.0, period=sc.sim.period))(
+            st.agents.pos, params.regions, params.cams.fov
+        )
+    )
+    np.testing.assert_allclose(u_lawn[2], sweep[2], atol=1e-6)
+    np.testing.assert_allclose(sweep[2], [0.0, 0.375], atol=1e-5)  # onto its row's centre line
+    pure = np.asarray(jax.jit(lawnmower_decide(sc))(None, st, params))
+    np.testing.assert_allclose(pure, sweep, atol=1e-6)
+
+
 def test_planning_belief_keeps_the_uncertain_or_the_near_tracks():
     """More confirmed tracks than slots: the default drops the most certain; ``near`` keeps
     those nearest to the planning agent (brute-force order); unconfirmed slots never enter."""

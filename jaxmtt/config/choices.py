@@ -68,7 +68,7 @@ SEARCH_LOST = ("return", "drop")
 #: ``planner.search_reward``: the planner's search term.
 SEARCH_REWARDS = ("none", "gospa")
 #: ``planner.coverage``: the closed loop's base policy with no track at all.
-COVERAGE = ("hover", "bounce")
+COVERAGE = ("hover", "bounce", "lawnmower")
 #: ``planner.terminal``: the Q-value's terminal cost.
 TERMINALS = ("none", "mwtp")
 #: ``planner.rollout_alpha``: how the imagined cameras use ``alpha``.

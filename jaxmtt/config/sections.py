@@ -653,8 +653,10 @@ class PlannerConfig:
     )
     coverage: str = setting(
         "hover",
-        doc='Base policy of the closed loop with no track at all: ``"hover"`` or ``"bounce"`` '
-        "(straight flight reflected off the map's borders).",
+        doc='Base policy of the closed loop with no track at all: ``"hover"``, ``"bounce"`` '
+        '(straight flight reflected off the map\'s borders) or ``"lawnmower"`` (a '
+        "boustrophedon sweep, row by row, of the agent's own region of the map: the "
+        "rectangle around its start, ``docs/planning.md``).",
         choices=COVERAGE,
     )
     terminal: str = setting(

@@ -19,10 +19,11 @@ Two settings cover what the paper leaves open, the agent with nothing within ``d
   eligible track *anywhere* in the agent's picture (a coasting track the fleet has lost sight of,
   say); ``"none"`` hovers, as the authors' code does.
 * ``coverage`` (``planner.coverage``, closed loop only): with no track at all, ``"hover"``
-  (default) or ``"bounce"``: fly straight at ``v0`` and reflect off the map's borders (shrunk by
+  (default), ``"bounce"``: fly straight at ``v0`` and reflect off the map's borders (shrunk by
   half the FoV so the camera stays over the map), like a billiard ball, from a heading that
-  differs per agent (:func:`coverage_velocity`). The imagined base policy inside the Q-value
-  needs no coverage: with an empty belief every candidate has the same Q.
+  differs per agent (:func:`coverage_velocity`), or ``"lawnmower"``: sweep the agent's own
+  region of the map row by row (:func:`lawnmower_velocity`). The imagined base policy inside
+  the Q-value needs no coverage: with an empty belief every candidate has the same Q.
 
 So with ``search = "uncertain"`` an agent never hovers while its picture holds a track.
 
@@ -253,6 +254,100 @@ def coverage_velocity(
     nxt = agent_pos + period * v
     flip = ((nxt > hi) & (v > 0)) | ((nxt < lo) & (v < 0))
     return jnp.where(flip, -v, v)
+
+
+def lawnmower_rows(
+    region: Float[Array, "4"], fov: Float[Array, ""]
+) -> tuple[Float[Array, ""], Float[Array, ""]]:
+    """The lawnmower's rows in a region: their number ``R`` and height ``h / R``.
+
+    ``R`` is the smallest *even* number of equal rows no taller than the FoV side,
+    ``2 ceil(h / (2 fov))`` (at least 2), so that a camera flown along a row's centre sees the
+    whole row and the last row ends on the side where the first begins (see
+    :func:`lawnmower_velocity`).
+    """
+    h = jnp.maximum(region[3] - region[2], 0.0)
+    rows = jnp.maximum(2.0 * jnp.ceil(h / (2.0 * fov)), 2.0)
+    return rows, h / rows
+
+
+def lawnmower_velocity(
+    agent_pos: Float[Array, "2"],
+    region: Float[Array, "4"],
+    fov: Float[Array, ""],
+    *,
+    v0: float | Float[Array, ""],
+    period: float,
+) -> Float[Array, "2"]:
+    """The ``"lawnmower"`` coverage pattern: a boustrophedon sweep of the agent's own region.
+
+    The region ``(x0, x1, y0, y1)`` (:func:`jaxmtt.fleet.sweep_regions`) is cut into ``R``
+    rows of height ``hr = (y1 - y0) / R <= fov`` (:func:`lawnmower_rows`); the agent is in row
+    ``r = floor((y - y0) / hr)`` (clipped to ``[0, R - 1]``), whose centre is
+    ``y0 + (r + 1/2) hr``. Its camera's centre sweeps ``x`` between the region's borders shrunk
+    by half the FoV, ``[xl, xh] = [x0 + fov/2, x1 - fov/2]`` (a region narrower than the FoV
+    shrinks to its centre line). From the position alone (stateless, like ``"bounce"``):
+
+    * **Sweep.** On the row's centre line (within ``1e-3 v0 period``) even rows fly ``+x``, odd
+      rows ``-x``, at speed ``v0`` (``y`` held on the line by a component
+      ``(y_c - y) / period``); the step that would pass the row's end is shortened to end on
+      it. Off the line the agent first flies along ``y`` onto it (no overshoot), so that no
+      corner of a row is cut.
+    * **Next row.** On the row's end (``xh`` for even rows, ``xl`` for odd ones; within
+      ``1e-3 v0 period``), fly ``+y`` toward the next row's centre (no overshoot); once in the
+      next row, sweep it.
+    * **Back to row 0.** ``R`` is even, so the last row ends at ``xl``: from there fly ``-x``
+      into the return lane ``x_L = (x0 + xl) / 2`` (left of every row's sweep, inside the
+      region) and, in the lane (``x < (x_L + xl) / 2``) above row 0, toward row 0's start
+      ``(x_L, y_c(0))``; in row 0 the sweep takes over.
+
+    The speed is at most ``v0``; from a start inside the region the agent stays inside it (the
+    camera's view reaches up to half the FoV beyond it). A region narrower than ``2 v0 period``
+    beyond the FoV degenerates (every point is a row's end: the agent climbs the rows and
+    returns down the lane).
+
+    Args:
+        agent_pos: The agent's position.
+        region: Its sweep region ``(x0, x1, y0, y1)``.
+        fov: Its camera's FoV side (m).
+        v0: Its speed (m/s).
+        period: The control period (s).
+
+    Returns:
+        The commanded velocity ``[2]``.
+    """
+    dtype = agent_pos.dtype
+    x, y = agent_pos[0], agent_pos[1]
+    x0, x1, y0 = region[0], region[1], region[2]
+    v0 = jnp.asarray(v0, dtype)
+    rows, hr = lawnmower_rows(region, fov)
+    r = jnp.clip(jnp.floor((y - y0) / jnp.where(hr > 0, hr, 1.0)), 0.0, rows - 1.0)
+    yc = y0 + (r + 0.5) * hr
+    half, xm = 0.5 * fov, 0.5 * (x0 + x1)
+    xl, xh = jnp.minimum(x0 + half, xm), jnp.maximum(x1 - half, xm)
+    x_lane = 0.5 * (x0 + xl)
+    even = jnp.mod(r, 2.0) == 0
+    step = v0 * period
+    # sweep: on the row's centre line along the row toward its end; off it, onto it first
+    tol = 1e-3 * step
+    vy = jnp.clip((yc - y) / period, -v0, v0)
+    rest = jnp.where(even, xh - x, x - xl)  # distance left to the row's end
+    vx_free = jnp.sqrt(jnp.maximum(v0 * v0 - vy * vy, 0.0))
+    vx = jnp.where(even, 1.0, -1.0) * jnp.minimum(vx_free, jnp.maximum(rest, 0.0) / period)
+    sweep = jnp.stack([jnp.where(jnp.abs(yc - y) <= tol, vx, 0.0), vy])
+    # next row: straight up to its centre
+    up = jnp.stack([jnp.zeros((), dtype), jnp.minimum(v0, (yc + hr - y) / period)])
+    # the last row's end: into the return lane
+    to_lane = jnp.stack([-jnp.minimum(v0, jnp.maximum(x - x_lane, 0.0) / period), 0.0 * x])
+    # in the lane above row 0: toward row 0's start
+    d = jnp.stack([x_lane - x, y0 + 0.5 * hr - y])
+    dist = jnp.sqrt(jnp.sum(d * d))
+    down = d * (jnp.minimum(v0, dist / period) / jnp.where(dist > 0, dist, 1.0))
+    at_end = rest <= tol
+    last = r >= rows - 1.0
+    in_lane = x < 0.5 * (x_lane + xl)
+    v = jnp.where(at_end, jnp.where(last, to_lane, up), sweep)
+    return jnp.where(in_lane & (r > 0), down, v).astype(dtype)
 
 
 def base_policy(

@@ -39,7 +39,12 @@ import jax.numpy as jnp
 from jaxmtt.fleet import FleetParams, FleetState, Policy
 from jaxmtt.numbers import replace
 from jaxmtt.planning import de, nbo
-from jaxmtt.planning.base_policy import base_policy, coverage_velocity, info_traces
+from jaxmtt.planning.base_policy import (
+    base_policy,
+    coverage_velocity,
+    info_traces,
+    lawnmower_velocity,
+)
 from jaxmtt.planning.belief import Belief, belief_from_table
 from jaxmtt.planning.qvalue import PlanInputs, RewardFn, draw_samples, q_values_from_samples
 from jaxmtt.search.map import PlanWindow, cell_centres, plan_window
@@ -55,8 +60,9 @@ def base_policy_decide(scenario: Scenario) -> Policy:
     """The paper's base policy for every agent, on its own post-consensus tracks.
 
     With ``planner.search = "uncertain"`` an agent with no track within ``d0`` flies toward the
-    most uncertain track of its picture; with ``planner.coverage = "bounce"`` an agent with no
-    track at all flies the coverage pattern (``jaxmtt.planning.base_policy``).
+    most uncertain track of its picture; with ``planner.coverage = "bounce"`` or
+    ``"lawnmower"`` an agent with no track at all flies that coverage pattern
+    (``jaxmtt.planning.base_policy``).
     """
     pl = scenario.planner
     period = scenario.sim.period
@@ -74,12 +80,50 @@ def base_policy_decide(scenario: Scenario) -> Policy:
         u = jax.vmap(rule)(state.agents.pos, state.tables, v0=params.v0, d0=params.d0)
         if pl.coverage == "hover":
             return u
-        heading0 = jnp.pi / 4 + 2 * jnp.pi * jnp.arange(n, dtype=u.dtype) / n
-        sweep = jax.vmap(
-            partial(coverage_velocity, bounds=params.bounds, period=period), in_axes=(0, 0, 0, 0)
-        )(state.agents.pos, state.agents.vel, heading0, params.cams.fov, v0=params.v0)
+        if pl.coverage == "lawnmower":
+            sweep = lawnmower_sweep(state, params, period)
+        else:
+            heading0 = jnp.pi / 4 + 2 * jnp.pi * jnp.arange(n, dtype=u.dtype) / n
+            sweep = jax.vmap(
+                partial(coverage_velocity, bounds=params.bounds, period=period),
+                in_axes=(0, 0, 0, 0),
+            )(state.agents.pos, state.agents.vel, heading0, params.cams.fov, v0=params.v0)
         none = ~jnp.any(state.tables.status == CONFIRMED, axis=-1)
         return jnp.where(none[:, None], sweep, u)
+
+    return decide
+
+
+def lawnmower_sweep(state: FleetState, params: FleetParams, period: float) -> Array:
+    """Every agent's lawnmower velocity ``[n, 2]`` over its own region (``params.regions``).
+
+    :func:`jaxmtt.planning.base_policy.lawnmower_velocity`; without regions
+    (``params.regions`` None) every agent sweeps the whole map.
+    """
+    n = state.agents.pos.shape[0]
+    regions = params.regions
+    if regions is None:
+        regions = jnp.broadcast_to(params.bounds, (n, 4))
+    return jax.vmap(partial(lawnmower_velocity, period=period))(
+        state.agents.pos, regions, params.cams.fov, v0=params.v0
+    )
+
+
+def lawnmower_decide(scenario: Scenario) -> Policy:
+    """The classical search baseline: every agent sweeps its own region, whatever it tracks.
+
+    The pure lawnmower (boustrophedon) sweep of ``planner.coverage = "lawnmower"``
+    (:func:`jaxmtt.planning.base_policy.lawnmower_velocity`, the regions of
+    :func:`jaxmtt.fleet.sweep_regions`) for every agent at every decision: tracks are kept
+    by the trackers and the consensus but never steer the flight. Not a built-in name (it
+    would join every list of built-in policies: the command line's, the benchmarks', the
+    reports' order); give it as ``--policy jaxmtt.planning.policies:lawnmower_decide``.
+    """
+    period = scenario.sim.period
+
+    def decide(key: jax.Array, state: FleetState, params: FleetParams) -> jax.Array:
+        del key
+        return lawnmower_sweep(state, params, period)
 
     return decide
 
@@ -238,6 +282,7 @@ def local_inputs(inputs: PlanInputs, idx: Int[Array, " m"]) -> PlanInputs:
         v_max=p.v_max[idx],
         v0=p.v0[idx],
         d0=p.d0[idx],
+        regions=None if p.regions is None else p.regions[idx],
     )
     return PlanInputs(inputs.belief, inputs.agent_pos[idx], params, inputs.window)
 
