@@ -399,7 +399,9 @@ def _loo_log1p_sum_exp(a: Float[Array, "A B"], axis: int) -> Float[Array, "A B"]
     return jnp.moveaxis(jax.nn.logsumexp(b, axis=-1), -1, axis)
 
 
-def marginals_lbp(log_w: Float[Array, "T M1"], *, iterations: int = 20) -> Float[Array, "T M1"]:
+def marginals_lbp(
+    log_w: Float[Array, "T M1"], *, iterations: int = 20, max_rows: int = 0
+) -> Float[Array, "T M1"]:
     r"""Approximate JPDA marginals by loopy belief propagation (Williams & Lau 2014).
 
     With the likelihood ratios :math:`\ell_{tj} = w_{tj} / w_{t0}` (Stone Soup's
@@ -422,10 +424,20 @@ def marginals_lbp(log_w: Float[Array, "T M1"], *, iterations: int = 20) -> Float
     LBP is not exact: on tightly coupled problems (two tracks both close to two measurements
     with large likelihood ratios) it can be off by ~0.25 in a marginal (see ``docs/jpda.md``).
 
+    Rows with no gated measurement (every ``log_w[t, j >= 1]`` at ``NEG_INF``: empty slots,
+    tracks far from every measurement) take part in no message: their beliefs are
+    ``(1, 0, ..., 0)`` and their terms in the other rows' sums are exact zeros. With
+    ``max_rows = K`` the sweeps compute the messages of the first ``K`` rows that have a gated
+    measurement only (the others get ``(1, 0, ..., 0)``), and of all rows when more than ``K``
+    have one: the same numbers, bit for bit (every sum keeps its terms and their order), at
+    about ``K / T`` of the cost for a table of mostly idle slots.
+
     Args:
         log_w: Association log-weights, shape ``[T, M + 1]`` (column 0 = missed detection).
         iterations: Number of message-passing sweeps (static, integer >= 0; 0 gives the
             independent per-track PDA probabilities).
+        max_rows: Rows the sweeps run on when no more have a gated measurement (static;
+            0, or at least ``T``: all rows).
 
     Returns:
         ``beta`` of shape ``[T, M + 1]``, rows summing to one.
@@ -442,15 +454,51 @@ def marginals_lbp(log_w: Float[Array, "T M1"], *, iterations: int = 20) -> Float
         return jnp.ones_like(log_w)
     log_l = jnp.maximum(log_w[:, 1:] - log_w[:, :1], NEG_INF)  # [T, M]
 
-    def sweep(_, log_nu):
-        log_mu = log_l - _loo_log1p_sum_exp(log_l + log_nu, axis=1)
-        return -_loo_log1p_sum_exp(log_mu, axis=0)
+    def beliefs(log_l):
+        def sweep(_, log_nu):
+            log_mu = log_l - _loo_log1p_sum_exp(log_l + log_nu, axis=1)
+            return -_loo_log1p_sum_exp(log_mu, axis=0)
 
-    log_nu = lax.fori_loop(0, iterations, sweep, jnp.zeros_like(log_l))
+        log_nu = lax.fori_loop(0, iterations, sweep, jnp.zeros_like(log_l))
+        logits = jnp.concatenate(
+            [jnp.zeros_like(log_l[:, :1]), jnp.maximum(log_l + log_nu, NEG_INF)], axis=1
+        )
+        return jax.nn.softmax(logits, axis=1)
+
+    t_cap = log_l.shape[0]
+    if not 0 < max_rows < t_cap:
+        return beliefs(log_l)
+    active = jnp.any(log_l > NEG_INF, axis=1)
+    rows = jnp.argsort(~active, stable=True)[:max_rows]  # the active rows first, in order
+    log_l_rows = log_l[rows]  # [K, M]
+    others = rows[:, None] != jnp.arange(t_cap)[None, :]  # [K, T]: t' != t
+
+    def sweep_rows(_, log_nu):
+        # The sweep of the active rows only. The idle rows' messages are exactly those of the
+        # full sweep: log_mu = NEG_INF - 0 = NEG_INF (the float32 sum absorbs the 0), and their
+        # log_nu, of moderate size, vanishes in NEG_INF + log_nu. Each active row's sums run
+        # over the same T + 1 (measurement sums: M + 1) terms in the same order as in the full
+        # sweep, so the reductions round alike.
+        log_mu = log_l_rows - _loo_log1p_sum_exp(log_l_rows + log_nu, axis=1)  # [K, M]
+        full_mu = jnp.full_like(log_l, NEG_INF).at[rows].set(log_mu)  # [T, M]
+        b = jnp.where(others[None, :, :], full_mu.T[:, None, :], NEG_INF)  # [M, K, T]
+        b = jnp.concatenate([jnp.zeros_like(b[..., :1]), b], axis=-1)
+        return -jax.nn.logsumexp(b, axis=-1).T  # [K, M]
+
+    log_nu = lax.fori_loop(0, iterations, sweep_rows, jnp.zeros_like(log_l_rows))
     logits = jnp.concatenate(
-        [jnp.zeros_like(log_l[:, :1]), jnp.maximum(log_l + log_nu, NEG_INF)], axis=1
+        [jnp.zeros_like(log_l_rows[:, :1]), jnp.maximum(log_l_rows + log_nu, NEG_INF)], axis=1
     )
-    return jax.nn.softmax(logits, axis=1)
+    idle = jnp.zeros_like(log_w).at[:, 0].set(1.0)
+    part = idle.at[rows].set(jax.nn.softmax(logits, axis=1))
+
+    # All rows only when the selection missed an active one: a while_loop of at most one pass,
+    # not a cond, so that under vmap (over agents) it runs only if some agent needs it.
+    def every_row(state):
+        return beliefs(jnp.where(state[1], NEG_INF, log_l)), jnp.asarray(True)
+
+    fits = jnp.sum(active) <= max_rows
+    return lax.while_loop(lambda s: ~s[1], every_row, (part, fits))[0]
 
 
 def association_probabilities(
@@ -463,6 +511,7 @@ def association_probabilities(
     clutter_density: float,
     method: str = "exact",
     lbp_iterations: int = 20,
+    lbp_rows: int = 0,
 ) -> Float[Array, "T M1"]:
     r"""JPDA marginal association probabilities :math:`\beta_{tj}` (hypothesiser + associator).
 
@@ -478,6 +527,7 @@ def association_probabilities(
         clutter_density: Clutter spatial density in [1e-12, 1e3] (static).
         method: ``'exact'`` or ``'lbp'`` (static).
         lbp_iterations: Number of LBP sweeps when ``method='lbp'`` (static).
+        lbp_rows: :func:`marginals_lbp`'s ``max_rows`` (static; 0: every row).
 
     Returns:
         ``beta`` of shape ``[T, M + 1]``, column 0 = missed detection, rows summing to one.
@@ -493,7 +543,7 @@ def association_probabilities(
     )
     if method == "exact":
         return marginals_exact(log_w)
-    return marginals_lbp(log_w, iterations=lbp_iterations)
+    return marginals_lbp(log_w, iterations=lbp_iterations, max_rows=lbp_rows)
 
 
 # --------------------------------------------------------------------------------------------

@@ -25,6 +25,12 @@ if TYPE_CHECKING:
     from jaxmtt.config import TrackerConfig
 
 
+#: Rows of LBP's sweeps when no more tracks gate a measurement (``jpda.marginals_lbp``'s
+#: ``max_rows``; the same beliefs as on every row, bit for bit). A scan of the ``swarm`` (16
+#: measurement slots, 96 track slots) has a handful of such tracks.
+LBP_ROWS = 16
+
+
 class ScanDiagnostics(NamedTuple):
     """What one tracker step saw (for tests and plots).
 
@@ -157,6 +163,7 @@ def tracker_step(
         clutter_density=cfg.clutter_density,
         method=cfg.association,
         lbp_iterations=cfg.lbp_iterations,
+        lbp_rows=LBP_ROWS,
     )
     upd_mean, upd_cov = jax.vmap(jpda.jpda_update, in_axes=(0, 0, None, 0, 0, None))(
         mean, cov, scan.z, beta, R, H
