@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from jaxmtt.consensus import (
     COMMS_TAG,
@@ -24,9 +25,9 @@ from jaxmtt.consensus import (
 from jaxmtt.filters.jpda import gate_threshold
 from jaxmtt.models.motion import ncv_matrices
 from jaxmtt.sensors.camera import CameraParams, measure
-from jaxmtt.tracks.management import empty_table
+from jaxmtt.tracks.management import active_slots, empty_table, gather_slots, scatter_slots
 from jaxmtt.tracks.tracker import tracker_step
-from jaxmtt.types import AgentState, TrackTable
+from jaxmtt.types import EMPTY, AgentState, TrackTable
 from jaxmtt.world.occlusion import OcclusionMap, map_occlusion, with_circles
 
 if TYPE_CHECKING:
@@ -199,11 +200,10 @@ def observe_track_fuse(
         ),
         in_axes=(0, 0, None, None, 0),
     )(jax.random.split(key, n), agent_pos, target_pos, target_visible, params.cams)
-    tables, next_label, _ = jax.vmap(
-        partial(tracker_step, n_agents=n, cfg=tr), in_axes=(0, 0, 0, 0, 0, None, None, None)
-    )(tables, next_label, scans, agent_pos, params.cams, params.occ, F, Q, agent_id=jnp.arange(n))
+    adj = links = None
+    capacity = 0
     if cs.iterations > 0:
-        active, links, capacity = None, None, 0
+        active = None
         if time is not None and cs.faults:
             if cs.dropout:
                 active = dropout_active(time, cs.dropout, n)
@@ -214,15 +214,85 @@ def observe_track_fuse(
         adj = proximity_graph(agent_pos, cs.comm_range, active)
         if cs.max_neighbours:
             adj = cap_degree(adj, cs.max_neighbours, agent_pos)
-        tables = consensus(
-            tables,
-            adj,
-            iterations=cs.iterations,
-            weights=cs.weights,
-            gate=gate_threshold(cs.gate_prob, dim=2),
-            tentative_blocks_adoption=True,
-            links=links,
-            max_tracks_per_message=capacity,
-            max_neighbours=cs.max_neighbours,
-        )
+
+    tables, next_label, _ = jax.vmap(
+        partial(tracker_step, n_agents=n, cfg=tr), in_axes=(0, 0, 0, 0, 0, None, None, None)
+    )(tables, next_label, scans, agent_pos, params.cams, params.occ, F, Q, agent_id=jnp.arange(n))
+    if cs.iterations > 0:
+
+        def fuse(tabs, slots):
+            return consensus(
+                tabs,
+                adj,
+                iterations=cs.iterations,
+                weights=cs.weights,
+                gate=gate_threshold(cs.gate_prob, dim=2),
+                tentative_blocks_adoption=True,
+                links=links,
+                max_tracks_per_message=capacity,
+                max_neighbours=cs.max_neighbours,
+                slots=slots,
+            )
+
+        tables = on_active_slots(fuse, tables)
     return tables, next_label
+
+
+#: Table sizes that the fleet's consensus may run on instead of the whole table
+#: (``tracker.max_tracks`` slots): :func:`on_active_slots` uses the smallest one that holds
+#: every agent's occupied slots plus a free one. Only sizes up to two thirds of the table are used.
+ACTIVE_SLOT_TIERS = (16, 32, 48, 64)
+
+
+def slot_tiers(max_tracks: int) -> tuple[int, ...]:
+    """The sizes of :data:`ACTIVE_SLOT_TIERS` that a table of ``max_tracks`` slots uses."""
+    return tuple(k for k in ACTIVE_SLOT_TIERS if 3 * k <= 2 * max_tracks)
+
+
+def on_active_slots(
+    step: Callable[[TrackTable, tuple | None], TrackTable], tables: TrackTable
+) -> TrackTable:
+    """``step(tables, None)`` (the consensus), run on the tables' active slots when they are few.
+
+    The consensus' cost grows with the track slots (its track-to-track association as ``T^2``
+    per neighbour and iteration), but a large table (the ``swarm``'s 96 slots) is mostly
+    EMPTY. When every agent has fewer than ``k`` occupied slots (``k`` the smallest size of
+    :func:`slot_tiers` that fits), ``step`` runs on ``k`` slots per agent: the occupied ones
+    and the first EMPTY ones (:func:`jaxmtt.tracks.management.active_slots`), with
+    ``slots = (index, T)`` (:func:`jaxmtt.consensus.consensus`), and its result is written back
+    into those slots. Every slot's computation is the full table's: the EMPTY slots left out
+    stay EMPTY in the full step too, unless an adoption needed one of them, which can only
+    happen when the selection has no EMPTY slot left after the step; then the next size (or the
+    whole table) is run instead. So the result is the full step's, bit for bit (tested), at a
+    fraction of its cost.
+
+    One ``lax.switch`` per attempt inside a ``lax.while_loop`` (under ``vmap``, e.g.
+    ``--batch``, every size is computed and selected).
+    """
+    tiers = slot_tiers(tables.status.shape[-1])
+    if not tiers:
+        return step(tables, None)
+    t_cap = tables.status.shape[-1]
+
+    def at(k):
+        def run():
+            index = active_slots(tables.status, k)
+            part = step(gather_slots(tables, index), (index, t_cap))
+            room = jnp.all(jnp.any(part.status == EMPTY, axis=-1))
+            return scatter_slots(tables, index, part), room
+
+        return run
+
+    def whole():
+        return step(tables, None), jnp.asarray(True)
+
+    branches = [at(k) for k in tiers] + [whole]
+    n_occ = jnp.max(jnp.sum(tables.status != EMPTY, axis=-1))
+    first = sum((n_occ >= k).astype(jnp.int32) for k in tiers)  # the first k > n_occ
+
+    def attempt(s):
+        tabs, ok = lax.switch(s[0], branches)
+        return s[0] + 1, tabs, ok
+
+    _, tables, _ = lax.while_loop(lambda s: ~s[2], attempt, (first, tables, jnp.asarray(False)))
+    return tables

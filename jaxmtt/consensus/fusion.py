@@ -76,6 +76,7 @@ def associate_tracks(
     gate: float,
     label_a: Int[Array, " Ta"] | None = None,
     label_b: Int[Array, " Tb"] | None = None,
+    embed: tuple[Int[Array, " Ta"], Int[Array, " Tb"], int, int] | None = None,
 ) -> Int[Array, " Ta"]:
     """Track-to-track association of two agents' tables (gated, one-to-one).
 
@@ -104,6 +105,12 @@ def associate_tracks(
             ``> 0``.
         label_a: Optional labels of ``a`` (``-1`` = none), shape ``[Ta]``.
         label_b: Optional labels of ``b``, shape ``[Tb]``.
+        embed: Optional ``(slots_a, slots_b, Ta_full, Tb_full)``: the two tables are the slots
+            ``slots_a`` and ``slots_b`` (distinct, increasing) of tables of ``Ta_full`` and
+            ``Tb_full`` slots whose other slots take no part; the result is then, bit for bit,
+            the association of the full tables restricted to these slots (the disallowed cost
+            and the auction are those of the full tables; :func:`linear_assignment`'s
+            ``embed``).
 
     Returns:
         For each slot of ``a`` the matched slot of ``b``, or ``-1``; shape ``[Ta]``, int32.
@@ -124,7 +131,11 @@ def associate_tracks(
         label_b = jnp.asarray(label_b)
         same = (label_a[:, None] == label_b[None, :]) & (label_a[:, None] >= 0)
         cost = jnp.where(same, 0.0, cost)
-    big = (min(ta, tb) + 1) * gate_arr
+    if embed is not None:
+        ta_full, tb_full = embed[2], embed[3]
+    else:
+        ta_full, tb_full = ta, tb
+    big = (min(ta_full, tb_full) + 1) * gate_arr
     cost = jnp.where(allowed, cost, big)
     # Slots without any allowed partner take no part: they could only absorb disallowed pairs,
     # whose number is fixed by the number of allowed ones, so the optimal allowed pairs are the
@@ -132,7 +143,8 @@ def associate_tracks(
     # the assignment's greedy shortcut instead of an auction.
     rows = ok_a & jnp.any(allowed, axis=1)
     cols = ok_b & jnp.any(allowed, axis=0)
-    row_to_col = linear_assignment(cost, rows, cols, tolerance=1e-3).astype(jnp.int32)
+    row_to_col = linear_assignment(cost, rows, cols, tolerance=1e-3, embed=embed)
+    row_to_col = row_to_col.astype(jnp.int32)
     col = jnp.clip(row_to_col, 0, tb - 1)
     kept = (row_to_col >= 0) & jnp.take_along_axis(allowed, col[:, None], axis=1)[:, 0]
     return jnp.where(kept, row_to_col, -1).astype(jnp.int32)
@@ -198,6 +210,7 @@ def _agent_update(
     gate: float,
     tentative_blocks_adoption: bool,
     visit_idx: Int[Array, " D"] | None = None,
+    slots: tuple[Int[Array, "n T"], int] | None = None,
 ) -> TrackTable:
     """One consensus iteration for agent ``i`` (vmapped over agents by :func:`consensus`).
 
@@ -206,7 +219,8 @@ def _agent_update(
     against ``i``'s shared tracks *plus the tracks adopted so far*, so two neighbours holding the
     same unmatched track produce a single adopted copy. The scan runs over every agent (a
     non-neighbour contributes nothing), or over ``visit_idx`` only: ``D`` agents in increasing
-    index order that include every neighbour (``consensus(max_neighbours=D)``).
+    index order that include every neighbour (``consensus(max_neighbours=D)``). ``slots``:
+    the tables are a selection of the slots of larger tables (``consensus(slots=...)``).
     """
     n, t_cap = fleet_sent.shape
     dtype = own.cov.dtype
@@ -228,8 +242,9 @@ def _agent_update(
     )
 
     def visit(carry, xs):
-        mean_j, cov_j, status_j, label_j, shared_j, omega_j, q_j, w_ij, is_nbr = xs
+        mean_j, cov_j, status_j, label_j, shared_j, omega_j, q_j, w_ij, is_nbr = xs[:9]
         send = shared_j & is_nbr
+        embed = None if slots is None else (slots[0][i], xs[9], slots[1], slots[1])
 
         def associate():
             return associate_tracks(
@@ -242,6 +257,7 @@ def _agent_update(
                 gate=gate,
                 label_a=carry["ref_label"],
                 label_b=label_j,
+                embed=embed,
             )
 
         # Skips the auction when j sends nothing (not a neighbour, or j == i); under vmap the
@@ -294,6 +310,8 @@ def _agent_update(
         w_row.astype(dtype),
         nbr,
     )
+    if slots is not None:
+        xs = (*xs, slots[0])
     if visit_idx is not None:
         xs = tuple(a[visit_idx] for a in xs)
     out, _ = lax.scan(visit, init, xs)
@@ -340,6 +358,7 @@ def consensus(
     links: Bool[Array, "L n n"] | None = None,
     max_tracks_per_message: int = 0,
     max_neighbours: int = 0,
+    slots: tuple[Int[Array, "n T"], int] | None = None,
 ) -> TrackTable:
     """``L`` iterations of consensus of information over the fleet's track tables.
 
@@ -405,6 +424,13 @@ def consensus(
             ``0`` = unlimited).
         max_neighbours: At most this many links per agent (static, in [0, 1024]; ``0`` = no
             cap).
+        slots: Optional ``(index, T_full)``: the tables are the slots ``index[i]`` (``[n, T]``,
+            increasing in each row) of agent ``i``'s table of ``T_full`` slots, and the other
+            slots of those tables are ``EMPTY`` and may not be filled (the caller checks that
+            one selected slot stays ``EMPTY``: then no adoption needed one of the others). The
+            result is, bit for bit, the selected slots of the full tables' result: only the
+            auction of track-to-track association (rarely run) depends on the full size, and
+            it is run on the full tables (:func:`associate_tracks`' ``embed``).
 
     Returns:
         The fleet tables after ``L`` iterations, same shapes and dtypes.
@@ -476,6 +502,7 @@ def consensus(
                 gate,
                 tentative_blocks_adoption,
                 *visit_row,
+                slots=slots,
             )
 
         rows = () if visit is None else (visit,)

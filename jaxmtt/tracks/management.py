@@ -165,3 +165,41 @@ def birth(
 
     (table, next_label), _ = jax.lax.scan(one, (table, next_label), (z, R, unclaimed))
     return table, next_label
+
+
+def active_slots(status: Int[Array, "n T"], k: int) -> Int[Array, "n k"]:
+    """Per row, ``k`` slots in increasing order: every occupied slot, then the first EMPTY ones.
+
+    The selection of a table that a step can work on instead of the whole table when at most
+    ``k`` slots are occupied: the occupied slots, and the EMPTY slots that a birth or an
+    adoption would fill first (the first EMPTY slots, in slot order). Rows with more than
+    ``k`` occupied slots get their first ``k`` occupied slots (the caller does not use them).
+
+    Args:
+        status: Slot status, shape ``[n, T]`` (one row per agent).
+        k: Slots to select, ``1 <= k <= T`` (static).
+
+    Returns:
+        Slot indices ``[n, k]``, increasing along each row.
+    """
+    occupied = status != EMPTY
+    n_occ = jnp.sum(occupied, axis=-1, keepdims=True)
+    rank_empty = jnp.cumsum(~occupied, axis=-1) - 1
+    chosen = occupied | (rank_empty < k - n_occ)
+    return jnp.argsort(~chosen, axis=-1, stable=True)[:, :k].astype(jnp.int32)
+
+
+def gather_slots(tables: TrackTable, index: Int[Array, "n k"]) -> TrackTable:
+    """The slots ``index`` of stacked tables (leading axes ``[n, T]``): tables of ``k`` slots."""
+
+    def take(a):
+        ix = index.reshape(index.shape + (1,) * (a.ndim - 2))
+        return jnp.take_along_axis(a, ix, axis=1)
+
+    return jax.tree.map(take, tables)
+
+
+def scatter_slots(tables: TrackTable, index: Int[Array, "n k"], part: TrackTable) -> TrackTable:
+    """``tables`` with the slots ``index`` set to ``part`` (inverse of :func:`gather_slots`)."""
+    rows = jnp.arange(index.shape[0])[:, None]
+    return jax.tree.map(lambda a, p: a.at[rows, index].set(p), tables, part)

@@ -254,6 +254,34 @@ def _greedy(
     return row_to_col.astype(jnp.int32), distinct
 
 
+def _embedded_solve(
+    cost: Float[Array, "n m"],
+    row_valid: Bool[Array, " n"],
+    col_valid: Bool[Array, " m"],
+    max_iterations: int,
+    tolerance: float | None,
+    embed: tuple[Int[Array, " n"], Int[Array, " m"], int, int],
+) -> tuple[Int[Array, " n"], Int[Array, ""], Bool[Array, ""]]:
+    """The auction of the problem ``cost`` is a part of (see :func:`linear_assignment`'s ``embed``).
+
+    The rows and columns are placed at their indices of the larger problem, whose other rows
+    and columns are invalid, so the auction sees exactly the larger problem (its padding, its
+    epsilon schedule, its tie-breaking by position); the result is mapped back.
+    """
+    row_index, col_index, n_full, m_full = embed
+    full = jnp.zeros((n_full, m_full), cost.dtype).at[row_index[:, None], col_index[None, :]].set(
+        cost
+    )
+    rows = jnp.zeros((n_full,), bool).at[row_index].set(row_valid)
+    cols = jnp.zeros((m_full,), bool).at[col_index].set(col_valid)
+    out, rounds, converged = _solve(full, rows, cols, max_iterations, tolerance)
+    to_part = jnp.full((m_full,), -1, jnp.int32).at[col_index].set(
+        jnp.arange(col_index.shape[0], dtype=jnp.int32)
+    )
+    col = out[row_index]
+    return jnp.where(col >= 0, to_part[jnp.clip(col, 0, m_full - 1)], -1), rounds, converged
+
+
 def _solve(
     cost: Float[Array, "n m"],
     row_valid: Bool[Array, " n"],
@@ -261,6 +289,7 @@ def _solve(
     max_iterations: int,
     tolerance: float | None = None,
     shortcut: bool = False,
+    embed: tuple | None = None,
 ) -> tuple[Int[Array, " n"], Int[Array, ""], Bool[Array, ""]]:
     if shortcut:
         # The auction runs only when the greedy picks are not provably optimal. A while_loop of
@@ -272,7 +301,12 @@ def _solve(
             # Inputs made to depend on the loop state, so that XLA cannot hoist the auction's
             # set-up out of the loop (loop-invariant code motion would run it every time).
             c = jnp.where(state[3], jnp.zeros_like(cost), cost)
-            out, rounds, converged = _solve(c, row_valid, col_valid, max_iterations, tolerance)
+            if embed is not None:
+                out, rounds, converged = _embedded_solve(
+                    c, row_valid, col_valid, max_iterations, tolerance, embed
+                )
+            else:
+                out, rounds, converged = _solve(c, row_valid, col_valid, max_iterations, tolerance)
             return out, rounds, converged, jnp.asarray(True)
 
         init = (greedy, jnp.asarray(0, jnp.int32), jnp.asarray(True), ok)
@@ -322,6 +356,7 @@ def linear_assignment(
     *,
     max_iterations: int = 10_000,
     tolerance: float | None = None,
+    embed: tuple[Int[Array, " n"], Int[Array, " m"], int, int] | None = None,
 ) -> Int[Array, " n"]:
     """Minimum-cost rectangular assignment between valid rows and valid columns.
 
@@ -348,6 +383,12 @@ def linear_assignment(
             spread (``eps_final = tolerance / K``, never below :func:`final_epsilon`). Coarser
             tolerances need far fewer bidding rounds; ``None`` (default) solves to
             :func:`final_epsilon`. Track-to-track association uses ``1e-3``.
+        embed: Optional ``(row_index, col_index, n_full, m_full)``: ``cost`` is the part of an
+            ``[n_full, m_full]`` problem at those (distinct) rows and columns, whose other rows
+            and columns are invalid. The result is then that of the larger problem, bit for
+            bit (the greedy shortcut works on ``cost`` alone, the auction on the larger
+            problem, whose padding, epsilon schedule and tie-breaking depend on its size), at
+            the cost of the smaller one whenever the shortcut applies.
 
     Returns:
         ``row_to_col`` of shape ``[n]``, int32: the column assigned to row ``i``, or ``-1`` for an
@@ -366,7 +407,7 @@ def linear_assignment(
     n, m = cost.shape
     if n == 0 or m == 0:
         return jnp.full((n,), -1, dtype=jnp.int32)
-    row_to_col, _, _ = _solve(cost, row_valid, col_valid, max_iterations, tolerance, True)
+    row_to_col, _, _ = _solve(cost, row_valid, col_valid, max_iterations, tolerance, True, embed)
     return row_to_col
 
 
