@@ -240,8 +240,11 @@ def observe_track_fuse(
 
 #: Table sizes that the fleet's consensus may run on instead of the whole table
 #: (``tracker.max_tracks`` slots): :func:`on_active_slots` uses the smallest one that holds
-#: every agent's occupied slots plus a free one. Only sizes up to two thirds of the table are used.
-ACTIVE_SLOT_TIERS = (16, 32, 48, 64)
+#: every agent's occupied slots plus a free one. Only sizes up to two thirds of the table are
+#: used. Each size is one more copy of the consensus in the trial program (about 3-6 s more
+#: compile on the 2-core CPU): a swarm trial's agents hold at most 27 tracks (base and
+#: agent-by-agent, trial 0), 16 saves 0.4 s of a trial, so two sizes (benchmarks/README.md).
+ACTIVE_SLOT_TIERS = (32, 64)
 
 
 def slot_tiers(max_tracks: int) -> tuple[int, ...]:

@@ -250,3 +250,31 @@ def test_greedy_shortcut_matches_scipy_and_is_exercised():
     out = jax.jit(jax.vmap(linear_assignment))(jnp.asarray(costs, jnp.float32), rows, cols)
     for b in range(batch):
         _check_solution(costs[b], rows[b], cols[b], out[b], rtol=1e-4)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_embedded_problem_equals_the_larger_problem(seed):
+    """``embed``: a part of a larger problem (whose other rows and columns are invalid) gives
+    the larger problem's assignment, also when its greedy picks conflict (the auction runs)."""
+    rng = np.random.default_rng(seed)
+    n_full, k = 24, 8
+    rows_ix = np.sort(rng.choice(n_full, k, replace=False)).astype(np.int32)
+    cols_ix = np.sort(rng.choice(n_full, k, replace=False)).astype(np.int32)
+    part = rng.uniform(0.0, 1.0, (k, k)).astype(np.float32)
+    part[:, 0] = 0.01  # every row's cheapest column is column 0: the auction must run
+    rv = rng.uniform(size=k) < 0.9
+    cv = rng.uniform(size=k) < 0.9
+    full = np.full((n_full, n_full), np.nan, np.float32)
+    full[np.ix_(rows_ix, cols_ix)] = part
+    frv = np.zeros(n_full, bool)
+    fcv = np.zeros(n_full, bool)
+    frv[rows_ix], fcv[cols_ix] = rv, cv
+    ref = jax.jit(lambda c, r, q: linear_assignment(c, r, q, tolerance=1e-3))(full, frv, fcv)
+    emb = jax.jit(
+        lambda c, r, q: linear_assignment(
+            c, r, q, tolerance=1e-3, embed=(jnp.asarray(rows_ix), jnp.asarray(cols_ix), 24, 24)
+        )
+    )(part, rv, cv)
+    to_part = {int(c): j for j, c in enumerate(cols_ix)}
+    expect = [to_part[int(c)] if c >= 0 else -1 for c in np.asarray(ref)[rows_ix]]
+    np.testing.assert_array_equal(np.asarray(emb), expect)

@@ -627,3 +627,54 @@ def test_weights_from_degrees_batched_equals_matrix_builder(x64, kind):
         np.testing.assert_allclose(np.asarray(consensus_power(jnp.asarray(want), 3)), A[..., b])
     links = np.asarray(adj)[~np.eye(n, dtype=bool)]
     assert links.any() and not links.all()  # some graphs neither empty nor complete
+
+
+def _big_fleet(rng, n, t_cap, occupied, n_targets=40):
+    """Fleet tables of ``t_cap`` slots, ``occupied[i]`` confirmed tracks of random targets each."""
+    targets = rng.uniform(0.0, 60.0, (n_targets, 2))
+    mean = np.zeros((n, t_cap, 4), np.float32)
+    cov = np.broadcast_to(np.eye(4, dtype=np.float32), (n, t_cap, 4, 4)).copy()
+    status = np.zeros((n, t_cap), np.int32)
+    label = -np.ones((n, t_cap), np.int32)
+    for i in range(n):
+        slots = np.sort(rng.choice(t_cap, occupied[i], replace=False))
+        who = rng.choice(n_targets, occupied[i], replace=False)
+        for s, k in zip(slots, who, strict=True):
+            mean[i, s, :2] = targets[k] + rng.normal(0.0, 0.5, 2)
+            mean[i, s, 2:] = rng.normal(0.0, 1.0, 2)
+            a = rng.normal(size=(4, 4))
+            cov[i, s] = (0.5 * np.eye(4) + 0.05 * a @ a.T).astype(np.float32)
+            status[i, s] = CONFIRMED if rng.uniform() < 0.8 else TENTATIVE
+            label[i, s] = k if rng.uniform() < 0.5 else -1
+    return TrackTable(
+        mean=jnp.asarray(mean),
+        cov=jnp.asarray(cov),
+        status=jnp.asarray(status),
+        history=jnp.zeros((n, t_cap, WINDOW), bool),
+        n_counted=jnp.zeros((n, t_cap), jnp.int32),
+        label=jnp.asarray(label),
+    )
+
+
+@pytest.mark.parametrize("occupied", [(5, 9, 12, 3, 8, 10), (30, 31, 25, 31, 2, 20)])
+def test_consensus_on_active_slots_equals_whole_table_bit_for_bit(occupied):
+    """``fleet.on_active_slots``: the consensus on the occupied + first EMPTY slots of a
+    96-slot table, written back, is the consensus of the whole table; with tables near a size
+    (second case) adoptions need more slots and the next size runs."""
+    from jaxmtt.fleet import on_active_slots, slot_tiers
+
+    assert slot_tiers(96)
+    rng = np.random.default_rng(7)
+    n = len(occupied)
+    tables = _big_fleet(rng, n, 96, occupied)
+    adj = jnp.asarray(np.ones((n, n), bool) & ~np.eye(n, dtype=bool))
+    adj = adj.at[0, 5].set(False).at[5, 0].set(False)
+    run = partial(
+        consensus, iterations=3, weights="metropolis", gate=GATE, tentative_blocks_adoption=True
+    )
+    whole = jax.jit(lambda t: run(t, adj))(tables)
+    active = jax.jit(lambda t: on_active_slots(lambda x, slots: run(x, adj, slots=slots), t))(
+        tables
+    )
+    for a, b in zip(active, whole, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

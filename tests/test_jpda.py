@@ -615,3 +615,31 @@ if __name__ == "__main__":  # regenerate the numbers of docs/jpda.md
     with jax.enable_x64(True):
         for key, val in lbp_error_study().items():
             print(key, "mean {:.2e}  worst {:.3f}  frac>0.05 {:.4f}".format(*val))
+
+
+def test_lbp_on_active_rows_equals_every_row():
+    """``max_rows``: the sweeps of the rows with a gated measurement only give the same beliefs
+    (to float32 rounding: XLA may order a reduction differently in another shape), also with
+    more active rows than ``max_rows`` (all rows then) and under vmap over agents; the idle
+    rows' beliefs are exactly ``(1, 0, ..., 0)``."""
+    rng = np.random.default_rng(1)
+    t_cap, m = 96, 16
+    lws = []
+    for a in range(6):
+        lw = np.full((t_cap, m + 1), NEG_INF, np.float32)
+        lw[:, 0] = -2.3
+        rows = rng.choice(t_cap, 20 if a == 0 else 2 + 3 * (a % 4), replace=False)
+        for r in rows:
+            cols = rng.choice(m, rng.integers(1, 8), replace=False)
+            lw[r, 1 + cols] = rng.normal(3.0, 4.0, len(cols))
+        lws.append(lw)
+    lws = np.stack(lws)
+    every = jax.jit(jax.vmap(lambda x: jpda.marginals_lbp(x, iterations=20)))(lws)
+    active = jax.jit(jax.vmap(lambda x: jpda.marginals_lbp(x, iterations=20, max_rows=16)))(lws)
+    np.testing.assert_allclose(np.asarray(active), np.asarray(every), rtol=1e-5, atol=1e-6)
+    alone = jax.jit(lambda x: jpda.marginals_lbp(x, iterations=20, max_rows=16))(lws[1])
+    np.testing.assert_allclose(np.asarray(alone), np.asarray(every[1]), rtol=1e-5, atol=1e-6)
+    idle = np.all(lws[:, :, 1:] <= NEG_INF, axis=-1)
+    np.testing.assert_array_equal(
+        np.asarray(active)[idle], np.eye(m + 1)[0][None].repeat(idle.sum(), 0)
+    )

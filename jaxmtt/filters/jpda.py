@@ -429,8 +429,11 @@ def marginals_lbp(
     ``(1, 0, ..., 0)`` and their terms in the other rows' sums are exact zeros. With
     ``max_rows = K`` the sweeps compute the messages of the first ``K`` rows that have a gated
     measurement only (the others get ``(1, 0, ..., 0)``), and of all rows when more than ``K``
-    have one: the same numbers, bit for bit (every sum keeps its terms and their order), at
-    about ``K / T`` of the cost for a table of mostly idle slots.
+    have one, at about ``K / T`` of the cost for a table of mostly idle slots. Every sum keeps
+    its terms and their order, so the beliefs are the same up to float32 rounding (XLA may
+    split a reduction over a row differently in an array of another shape): with at most two
+    terms in every sum, as in the ``swarm``'s scans, bit for bit (its trial files did not
+    change; ``benchmarks/README.md``).
 
     Args:
         log_w: Association log-weights, shape ``[T, M + 1]`` (column 0 = missed detection).
@@ -478,7 +481,7 @@ def marginals_lbp(
         # full sweep: log_mu = NEG_INF - 0 = NEG_INF (the float32 sum absorbs the 0), and their
         # log_nu, of moderate size, vanishes in NEG_INF + log_nu. Each active row's sums run
         # over the same T + 1 (measurement sums: M + 1) terms in the same order as in the full
-        # sweep, so the reductions round alike.
+        # sweep.
         log_mu = log_l_rows - _loo_log1p_sum_exp(log_l_rows + log_nu, axis=1)  # [K, M]
         full_mu = jnp.full_like(log_l, NEG_INF).at[rows].set(log_mu)  # [T, M]
         b = jnp.where(others[None, :, :], full_mu.T[:, None, :], NEG_INF)  # [M, K, T]

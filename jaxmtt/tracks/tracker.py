@@ -26,8 +26,8 @@ if TYPE_CHECKING:
 
 
 #: Rows of LBP's sweeps when no more tracks gate a measurement (``jpda.marginals_lbp``'s
-#: ``max_rows``; the same beliefs as on every row, bit for bit). A scan of the ``swarm`` (16
-#: measurement slots, 96 track slots) has a handful of such tracks.
+#: ``max_rows``; the beliefs of every row, up to float32 rounding). A scan of the ``swarm`` (16
+#: measurement slots, 96 track slots) has at most 3 such tracks (base policy, trial 0).
 LBP_ROWS = 16
 
 
