@@ -28,6 +28,7 @@ SCRIPTS = (
     "bench_scaling",
     "bench_experiment",
     "bench_compile",
+    "profile_swarm",
 )
 
 
@@ -196,3 +197,12 @@ def test_bench_experiment_quick(tmp_path):
         assert row["trials"] == doc["config"]["trials"] and row["resumed_trials"] == 0, p
         assert row["compile_s"] > 0 and 0 <= row["ospa_overall_mean"] <= 40
         _check_timing(row["trial"], unit="s")
+
+
+def test_profile_swarm_json():
+    doc = _recorded("profile_swarm")
+    _check_metadata(doc, "profile_swarm", quick=False)
+    pieces = doc["pieces"]
+    for name in ("sensing_step", "consensus (active slots)", "association (LBP, active rows)"):
+        assert pieces[name]["median_ms"] > 0 and pieces[name]["calls_per_trial"] == 200
+    assert doc["trial"]["median_s"] > 0
