@@ -656,6 +656,14 @@ def _big_fleet(rng, n, t_cap, occupied, n_targets=40):
     )
 
 
+_ACTIVE_RUN = partial(
+    consensus, iterations=3, weights="metropolis", gate=GATE, tentative_blocks_adoption=True
+)
+#: one compiled whole-table consensus shared by both cases (same shapes)
+_WHOLE_TABLE = jax.jit(lambda t, adj: _ACTIVE_RUN(t, adj))
+
+
+@pytest.mark.jitted
 @pytest.mark.parametrize("occupied", [(5, 9, 12, 3, 8, 10), (30, 31, 25, 31, 2, 20)])
 def test_consensus_on_active_slots_equals_whole_table_bit_for_bit(occupied):
     """``fleet.on_active_slots``: the consensus on the occupied + first EMPTY slots of a
@@ -669,12 +677,9 @@ def test_consensus_on_active_slots_equals_whole_table_bit_for_bit(occupied):
     tables = _big_fleet(rng, n, 96, occupied)
     adj = jnp.asarray(np.ones((n, n), bool) & ~np.eye(n, dtype=bool))
     adj = adj.at[0, 5].set(False).at[5, 0].set(False)
-    run = partial(
-        consensus, iterations=3, weights="metropolis", gate=GATE, tentative_blocks_adoption=True
-    )
-    whole = jax.jit(lambda t: run(t, adj))(tables)
-    active = jax.jit(lambda t: on_active_slots(lambda x, slots: run(x, adj, slots=slots), t))(
-        tables
-    )
+    whole = _WHOLE_TABLE(tables, adj)
+    active = jax.jit(
+        lambda t, a: on_active_slots(lambda x, slots: _ACTIVE_RUN(x, a, slots=slots), t)
+    )(tables, adj)
     for a, b in zip(active, whole, strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
