@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from jaxmtt.experiments.stats import mean_ci95
+from jaxmtt.experiments.tracking_report import format_ci
 from jaxmtt.metrics.search import MAP_ARRAYS, SEARCH_ARRAYS, SearchMetrics, trial_search_metrics
 
 if TYPE_CHECKING:
@@ -155,14 +156,6 @@ def search_rows(results: Results, after: float = CALIBRATION_AFTER) -> list[dict
     return [{"policy": p, **search_row(policy_search(results, p), after)} for p in results.policies]
 
 
-def _ci(mean: float, half: float, digits: int = 2) -> str:
-    if math.isnan(mean):
-        return "n/a"
-    if math.isnan(half):
-        return f"{mean:.{digits}f}"
-    return f"{mean:.{digits}f} ± {half:.{digits}f}"
-
-
 def _pct(mean: float, half: float) -> str:
     if math.isnan(mean):
         return "n/a"
@@ -222,7 +215,7 @@ def search_markdown(results: Results, after: float = CALIBRATION_AFTER) -> list[
     ]
     for r in mapped:
         cells = [
-            _ci(r.get(k, math.nan), r.get(f"{k}_ci95", math.nan))
+            format_ci(r.get(k, math.nan), r.get(f"{k}_ci95", math.nan))
             for k in (f"{q}_{s}" for s in ("agent", "fleet") for q in ("mass", "unheld", "diff"))
         ]
         lines.append(f"| {r['policy']} | {r['map_trials']} | " + " | ".join(cells) + " |")

@@ -65,7 +65,8 @@ def tracking_rows(results: Results) -> list[dict]:
     return rows
 
 
-def _ci(mean: float, half: float, digits: int = 2) -> str:
+def format_ci(mean: float, half: float, digits: int = 2) -> str:
+    """``mean ± half`` with ``digits`` decimals (``n/a`` for a nan mean, no ``±`` without one)."""
     if math.isnan(mean):
         return "n/a"
     if math.isnan(half):
@@ -91,6 +92,6 @@ def tracking_markdown(results: Results) -> list[str]:
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
-        cells = [_ci(r[k], r[f"{k}_ci95"]) for k in (*SERIES, "switches", "fragmentations")]
+        cells = [format_ci(r[k], r[f"{k}_ci95"]) for k in (*SERIES, "switches", "fragmentations")]
         lines.append(f"| {r['policy']} | {r['trials']} | " + " | ".join(cells) + " |")
     return lines

@@ -269,14 +269,16 @@ def _embedded_solve(
     epsilon schedule, its tie-breaking by position); the result is mapped back.
     """
     row_index, col_index, n_full, m_full = embed
-    full = jnp.zeros((n_full, m_full), cost.dtype).at[row_index[:, None], col_index[None, :]].set(
-        cost
+    full = (
+        jnp.zeros((n_full, m_full), cost.dtype).at[row_index[:, None], col_index[None, :]].set(cost)
     )
     rows = jnp.zeros((n_full,), bool).at[row_index].set(row_valid)
     cols = jnp.zeros((m_full,), bool).at[col_index].set(col_valid)
     out, rounds, converged = _solve(full, rows, cols, max_iterations, tolerance)
-    to_part = jnp.full((m_full,), -1, jnp.int32).at[col_index].set(
-        jnp.arange(col_index.shape[0], dtype=jnp.int32)
+    to_part = (
+        jnp.full((m_full,), -1, jnp.int32)
+        .at[col_index]
+        .set(jnp.arange(col_index.shape[0], dtype=jnp.int32))
     )
     col = out[row_index]
     return jnp.where(col >= 0, to_part[jnp.clip(col, 0, m_full - 1)], -1), rounds, converged
