@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     runs = []
     for spec in args.runs:
         label, _, rest = spec.partition("=")
-        folder, _, policy = rest.rpartition(":")
+        folder, _, policy = rest.partition(":")  # a policy may be module:function
         if not label or not folder or not policy:
             ap.error(f"{spec!r}: expected LABEL=DIR:POLICY")
         res = load_results(folder)

@@ -303,7 +303,9 @@ def search_snapshots_figure(
     if bad or not chosen:
         raise ValueError(f"epochs {bad or chosen}: choose indices in [0, {n_epochs - 1}]")
     x0, x1, y0, y1 = (float(v) for v in extent)
-    vmax = max(float(np.max(smap[chosen])), 1e-12)
+    # the colour scale of the bulk of the cells: a lost track's returned target (one cell of
+    # about 1) would otherwise wash the prior's few hundredths out to white
+    vmax = max(float(np.percentile(smap[chosen], 99.5)), 1e-12)
     cols = min(len(chosen), 2) if len(chosen) == 4 else len(chosen)
     rows = -(-len(chosen) // cols)
     w = 3.6 * cols
