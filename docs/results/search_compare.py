@@ -112,7 +112,7 @@ def main(argv=None) -> int:
         sim = runs[0][1].scenario.sim
         time_s = (np.arange(sim.epochs) + 1) * sim.period
         fig = held_figure(series, time_s)
-        fig.savefig(args.figure, dpi=110)
+        fig.savefig(args.figure, dpi=110, bbox_inches="tight")
         print(f"wrote {args.figure}")
     return 0
 
