@@ -178,3 +178,66 @@ def test_consensus_brings_information_traces_closer():
     before = traces(fleet)
     after = traces(jax.jit(lambda f: consensus(f, adj, iterations=5, gate=1e6))(fleet))
     assert np.ptp(after) < 0.05 * np.ptp(before)
+
+
+@pytest.fixture(scope="module")
+def cluttered(parking):
+    """A 3-epoch trial with clutter (1.25 false alarms per 625 m^2 view and scan), once with
+    each association; the same key, so the same truth and the same scans."""
+    base = dataclasses.replace(parking, sim=dataclasses.replace(parking.sim, epochs=3))
+    out = {}
+    with jax.disable_jit(False):
+        for assoc in ("exact", "lbp"):
+            sc = dataclasses.replace(
+                base,
+                sim=dataclasses.replace(base.sim, clutter_rate=0.002),
+                # 4 targets + the clutter budget ceil(1.25 + 3 sqrt(1.25)) = 5 (Scenario check)
+                tracker=dataclasses.replace(base.tracker, association=assoc, max_meas=9),
+            )
+            fn = jax.jit(lambda k, sc=sc: simulate(k, sc, make_policy("base", sc)))
+            out[assoc] = jax.block_until_ready(fn(trial_key(0, 0)))
+    return base, out
+
+
+def _track_target_distances(res, steps, e, a):
+    """Distances [confirmed tracks, targets] of agent ``a``'s table at the end of epoch ``e``."""
+    conf = np.asarray(res.tables.status[e, a]) == CONFIRMED
+    tracks = np.asarray(res.tables.mean[e, a])[conf, :2]
+    targets = np.asarray(res.truth.pos[(e + 1) * steps])
+    return np.linalg.norm(tracks[:, None] - targets[None], axis=-1)
+
+
+@pytest.mark.jitted
+@pytest.mark.parametrize("assoc", ["exact", "lbp"])
+def test_clutter_closed_loop_keeps_the_targets(cluttered, assoc):
+    """Clutter reaches the trackers (false tracks get confirmed: more confirmed tracks than
+    targets), and the targets in view stay held all the same: every agent holds the three
+    targets of the initial views within 2 m at the end of every epoch (the clutter-free trackers
+    hold them within about 1 m; a track dragged by clutter, or lost to it, breaks this)."""
+    base, out = cluttered
+    res = out[assoc]
+    conf = np.asarray(res.tables.status) == CONFIRMED
+    assert np.all(np.isfinite(np.asarray(res.tables.mean)[conf]))
+    assert np.all(np.linalg.eigvalsh(np.asarray(res.tables.cov)[conf]) > 0)
+    n_targets = np.asarray(res.truth.pos).shape[1]
+    assert np.asarray(res.n_confirmed).max() > n_targets  # false tracks: clutter was drawn
+    steps = base.sim.steps_per_epoch
+    for e in range(base.sim.epochs):
+        for a in range(len(base.agents)):
+            held = _track_target_distances(res, steps, e, a).min(axis=0) < 2.0
+            assert held.sum() >= 3, (e, a, held)
+
+
+@pytest.mark.jitted
+def test_clutter_exact_and_lbp_associations_agree(cluttered):
+    """On these sparse scans (at most a few measurements per gate) loopy belief propagation
+    converges to the exact JPDA marginals: the same key gives the same truth, the same track
+    statuses, and track means within 5 cm over the whole trial (measured: 1.3 mm)."""
+    _, out = cluttered
+    ex, lbp = out["exact"], out["lbp"]
+    np.testing.assert_array_equal(np.asarray(ex.truth.pos), np.asarray(lbp.truth.pos))
+    np.testing.assert_array_equal(np.asarray(ex.tables.status), np.asarray(lbp.tables.status))
+    conf = np.asarray(ex.tables.status) == CONFIRMED
+    np.testing.assert_allclose(
+        np.asarray(ex.tables.mean)[conf], np.asarray(lbp.tables.mean)[conf], atol=0.05
+    )
