@@ -192,3 +192,56 @@ def test_local_fleet_is_the_nearest_agents_and_its_q_is_that_of_the_sub_fleet():
     with jax.disable_jit(False):
         got, ref = q(trajs, None, local, U[:, idx], sc), q(trajs, None, want, U[:, idx], sub)
     np.testing.assert_array_equal(np.asarray(got), np.asarray(ref))
+
+
+@pytest.mark.jitted
+def test_swarm_closed_loop_two_epochs():
+    """The 24-UAV, 64-target swarm with its levers (LBP, packed scans, a degree cap on the
+    consensus graph, a local fleet of 4 in the planner) through two epochs of agent-by-agent,
+    compiled, with a tiny planner: the arrays have the trial's shapes and are finite, the
+    planned velocities respect ``v_max``, every confirmed track sits on a target, and the
+    consensus carries tracks to UAVs that never had a target in view."""
+    import dataclasses
+
+    from jaxmtt.planning.policies import make_policy
+    from jaxmtt.sim.closed_loop import simulate, trial_key
+
+    sc = builtin("swarm")
+    assert sc.tracker.association == "lbp" and sc.tracker.meas_overflow == "drop"
+    assert sc.consensus.max_neighbours > 0 and sc.planner.local_agents > 0
+    sc = dataclasses.replace(
+        sc,
+        sim=dataclasses.replace(sc.sim, epochs=2),
+        planner=dataclasses.replace(sc.planner, samples=2, population=4, generations=1, horizon=2),
+    )
+    n, K, T, steps = len(sc.agents), sc.truth.n_targets, sc.tracker.max_tracks, 5
+    assert (n, K, T, sc.sim.steps_per_epoch) == (24, 64, 96, steps)
+    with jax.disable_jit(False):
+        fn = jax.jit(lambda k: simulate(k, sc, make_policy("agent-by-agent", sc)))
+        res = jax.block_until_ready(fn(trial_key(0, 0)))
+    assert res.agent_pos.shape == (2 * steps + 1, n, 2) and res.control.shape == (2, n, 2)
+    assert res.tables.mean.shape == (2, n, T, 4) and res.ospa.shape == (2, n)
+    for leaf in (res.agent_pos, res.control, res.ospa, res.tables.mean):
+        assert np.all(np.isfinite(np.asarray(leaf)))
+    # epoch 0 hovers; epoch 1 flies the planned velocities, within v_max
+    speed = np.linalg.norm(np.asarray(res.control), axis=-1)
+    v_max = np.array([a.v_max for a in sc.agents])
+    assert np.all(speed[0] == 0) and np.all(speed[1] <= v_max + 1e-4) and np.any(speed[1] > 0.5)
+    # every confirmed track within 8 m of a target (measured: at most 4.2 m; no clutter, so a
+    # track farther off comes from a broken association, packing or fusion)
+    conf = np.asarray(res.tables.status) == CONFIRMED
+    for e in range(2):
+        targets = np.asarray(res.truth.pos[(e + 1) * steps])[
+            np.asarray(res.truth.exists[(e + 1) * steps])
+        ]
+        tracks = np.asarray(res.tables.mean[e])[conf[e]][:, :2]
+        assert len(tracks) > 0
+        assert np.linalg.norm(tracks[:, None] - targets[None], axis=-1).min(axis=1).max() < 8.0
+    # UAVs with no target in their square view (side fov) at any scan of epoch 0 (they hover)
+    fov = sc.agents[0].sensor.fov
+    d = np.asarray(res.agent_pos[1 : steps + 1, :, None]) - np.asarray(
+        res.truth.pos[1 : steps + 1, None]
+    )
+    blind = np.all(np.abs(d).max(axis=-1) > fov / 2, axis=(0, 2))
+    assert blind.sum() >= 6  # most of the fleet: the check below is not vacuous
+    assert np.all(np.asarray(res.n_confirmed)[0][blind] >= 1)
