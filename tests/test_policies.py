@@ -354,3 +354,34 @@ def test_planning_belief_keeps_the_uncertain_or_the_near_tracks():
     b = planning_belief(t, 4, near=jnp.asarray(near))
     np.testing.assert_allclose(np.asarray(b.mean), mean[by_dist], rtol=1e-6)
     assert bool(jnp.all(b.valid))
+
+
+@pytest.mark.jitted
+def test_independent_agent_plans_on_its_own_table_and_flies_its_own_part(decision_state):
+    """The MCR dec-POMDP scheme: agent ``i``'s velocity depends on its own table only (emptying
+    agent 1's table changes agent 1's velocity and nobody else's, bit for bit, and handing
+    every agent agent ``i``'s table leaves agent ``i``'s velocity unchanged), and it is entry
+    ``i`` of the all-at-once optimisation run on agent ``i``'s own picture of the fleet."""
+    from jaxmtt.planning.policies import _as_seen_by
+    from jaxmtt.tracks.management import empty_table
+
+    sc, state, params = decision_state
+    sc = _small(sc, samples=4, generations=2)
+    n = state.agents.pos.shape[0]
+    T, W = state.tables.status.shape[1], state.tables.history.shape[-1]
+    blank = empty_table(T, W)
+    emptied = state._replace(tables=jax.tree.map(lambda a, b: a.at[1].set(b), state.tables, blank))
+    decide = jax.jit(make_policy("independent", sc))
+    joint = jax.jit(all_at_once_decide(sc).optimise)
+    key = jax.random.PRNGKey(2)
+    u = np.asarray(decide(key, state, params))
+    u_emptied = np.asarray(decide(key, emptied, params))
+    keep = np.arange(n) != 1
+    np.testing.assert_array_equal(u_emptied[keep], u[keep])
+    assert not np.allclose(u_emptied[1], u[1], atol=1e-3)
+    for i in range(n):
+        seen = _as_seen_by(state, i)
+        assert np.asarray(decide(key, seen, params))[i].tolist() == u[i].tolist(), i
+        u_joint = np.asarray(joint(jax.random.fold_in(key, i), seen, params, jnp.int32(i))[0])
+        np.testing.assert_allclose(u[i], u_joint[i], atol=1e-4, err_msg=str(i))
+    assert not np.allclose(u, base_policy_decide(sc)(None, state, params), atol=1e-3)
