@@ -385,3 +385,47 @@ def test_independent_agent_plans_on_its_own_table_and_flies_its_own_part(decisio
         u_joint = np.asarray(joint(jax.random.fold_in(key, i), seen, params, jnp.int32(i))[0])
         np.testing.assert_allclose(u[i], u_joint[i], atol=1e-4, err_msg=str(i))
     assert not np.allclose(u, base_policy_decide(sc)(None, state, params), atol=1e-3)
+
+
+@pytest.mark.jitted
+def test_agent_by_agent_turn_sees_the_earlier_agents_choices(decision_state):
+    """Sequential MCR (Algorithm 1): agent ``k``'s turn scores the joint action with agents
+    ``< k`` at their new velocities and agents ``>= k`` at the base policy's. ``q_before[k]``
+    and ``q_after[k]`` are recomputed from agent ``k``'s own belief and samples (the same keys);
+    the Q of the joint action with the earlier agents at base instead differs, so a turn that
+    ignored the intents before it would fail the check."""
+    from jaxmtt.planning.policies import agent_belief, agent_window
+    from jaxmtt.planning.qvalue import PlanInputs, draw_samples, q_values_from_samples
+
+    sc, state, params = decision_state
+    sc = _small(sc, population=8, generations=3)
+    assert sc.planner.local_agents == 0
+    n = state.agents.pos.shape[0]
+    key = jax.random.PRNGKey(1)
+
+    @jax.jit
+    def run():
+        base_u = base_policy_decide(sc)(None, state, params)
+        u, q_before, q_after = optimise_agents(key, state, params, sc, base_u)
+
+        def q_of(k, joint_actions):  # agent k's Q, on its belief and its turn's samples
+            k_samples = jax.random.split(jax.random.fold_in(key, k))[0]
+            belief = agent_belief(state, sc, k)
+            window = agent_window(state, params, sc, k, state.agents.pos[k][None])
+            trajs, scan_keys = draw_samples(k_samples, belief, sc)
+            inputs = PlanInputs(belief, state.agents.pos, params, window)
+            return q_values_from_samples(trajs, scan_keys, inputs, joint_actions, sc)
+
+        first = jnp.arange(n)[None, :, None]  # agent index
+        turns = jnp.arange(n)[:, None, None]  # turn k
+        before = jnp.where(first < turns, u, base_u)  # [k, n, 2]: agents < k moved
+        after = jnp.where(first <= turns, u, base_u)
+        q = [q_of(k, jnp.stack([before[k], after[k], base_u])) for k in range(n)]
+        return base_u, u, q_before, q_after, jnp.stack(q)
+
+    base_u, u, q_before, q_after, q = (np.asarray(a) for a in run())
+    assert not np.allclose(u[0], base_u[0], atol=1e-3)  # agent 0 did change its action
+    np.testing.assert_allclose(q_before, q[:, 0], rtol=1e-4)
+    np.testing.assert_allclose(q_after, q[:, 1], rtol=1e-4)
+    # the earlier agents' choices matter to a later turn's value
+    assert np.any(np.abs(q[1:, 0] - q[1:, 2]) > 1e-3 * np.abs(q[1:, 2]))
