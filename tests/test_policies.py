@@ -362,7 +362,7 @@ def test_independent_agent_plans_on_its_own_table_and_flies_its_own_part(decisio
     agent 1's table changes agent 1's velocity and nobody else's, bit for bit, and handing
     every agent agent ``i``'s table leaves agent ``i``'s velocity unchanged), and it is entry
     ``i`` of the all-at-once optimisation run on agent ``i``'s own picture of the fleet."""
-    from jaxmtt.planning.policies import _as_seen_by
+    from jaxmtt.planning.policies import as_seen_by
     from jaxmtt.tracks.management import empty_table
 
     sc, state, params = decision_state
@@ -380,7 +380,7 @@ def test_independent_agent_plans_on_its_own_table_and_flies_its_own_part(decisio
     np.testing.assert_array_equal(u_emptied[keep], u[keep])
     assert not np.allclose(u_emptied[1], u[1], atol=1e-3)
     for i in range(n):
-        seen = _as_seen_by(state, i)
+        seen = as_seen_by(state, i)
         assert np.asarray(decide(key, seen, params))[i].tolist() == u[i].tolist(), i
         u_joint = np.asarray(joint(jax.random.fold_in(key, i), seen, params, jnp.int32(i))[0])
         np.testing.assert_allclose(u[i], u_joint[i], atol=1e-4, err_msg=str(i))

@@ -365,7 +365,7 @@ def independent_decide(scenario: Scenario, *, reward: RewardFn | None = None) ->
         n = state.agents.pos.shape[0]
 
         def turn(_, i):
-            u = joint(jax.random.fold_in(key, i), _as_seen_by(state, i), params, agent=i)[0]
+            u = joint(jax.random.fold_in(key, i), as_seen_by(state, i), params, agent=i)[0]
             return None, u[i]
 
         return jax.lax.scan(turn, None, jnp.arange(n))[1]
@@ -373,7 +373,7 @@ def independent_decide(scenario: Scenario, *, reward: RewardFn | None = None) ->
     return decide
 
 
-def _as_seen_by(state: FleetState, i) -> FleetState:
+def as_seen_by(state: FleetState, i) -> FleetState:
     """The fleet as agent ``i`` pictures it: every agent holding ``i``'s tracks (dec-POMDP).
 
     The base actions it imagines for the others come from its own picture.
@@ -437,7 +437,7 @@ def nbo_independent_decide(scenario: Scenario, *, reward: RewardFn | None = None
         n = state.agents.pos.shape[0]
 
         def turn(_, i):
-            seen = _as_seen_by(state, i)
+            seen = as_seen_by(state, i)
             base_u = _base_actions(scenario, seen, params)
             inputs = plan_inputs(seen, params, scenario, agent=i)
             res = nbo.optimise_joint(
