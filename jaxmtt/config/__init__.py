@@ -78,7 +78,7 @@ from jaxmtt.config.scenario import HASH_NEUTRAL_DEFAULTS, Scenario
 from jaxmtt.config.sections import (
     COMMS_FAULT_DEFAULTS,
     DROPOUTS_MAX,
-    SEARCH_DEFAULTS,
+    SEARCH_HASH_NEUTRAL,
     TIME_MAX,
     TRACKER_FIDELITY_REFUSAL,
     AgentConfig,
@@ -143,7 +143,7 @@ __all__ = [
     "FOREST_OVERFLOW_MAX",
     "FOREST_PROPOSALS_MAX",
     "HASH_NEUTRAL_DEFAULTS",
-    "SEARCH_DEFAULTS",
+    "SEARCH_HASH_NEUTRAL",
     "LENGTH_MAX",
     "PERIOD_MAX",
     "REPLAY_COLUMNS",

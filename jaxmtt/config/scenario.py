@@ -16,7 +16,7 @@ from jaxmtt.config.errors import ConfigError, FieldPath, as_path, show_value
 from jaxmtt.config.map_truth import MapConfig, TruthConfig
 from jaxmtt.config.sections import (
     COMMS_FAULT_DEFAULTS,
-    SEARCH_DEFAULTS,
+    SEARCH_HASH_NEUTRAL,
     AgentConfig,
     ConsensusConfig,
     PlannerConfig,
@@ -33,7 +33,7 @@ HASH_NEUTRAL_DEFAULTS = {
     "consensus": {**COMMS_FAULT_DEFAULTS, "max_neighbours": 0},
     "tracker": {"meas_overflow": "error"},
     "planner": {"local_agents": 0, "search_reward": "none", "search_cutoff": 40.0},
-    "search": SEARCH_DEFAULTS,
+    "search": SEARCH_HASH_NEUTRAL,
 }
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\Z")
@@ -250,12 +250,14 @@ class Scenario:
         they existed.
         """
         d = self.to_dict(resolved=True)
+        if not self.search.enabled:  # no map: the hash of before [search] existed
+            d.pop("search")
         for section, defaults in HASH_NEUTRAL_DEFAULTS.items():  # unchanged hashes at defaults
+            if section not in d:
+                continue
             for k, default in defaults.items():
                 if getattr(getattr(self, section), k) == default:
                     d[section].pop(k)
-        if not d["search"]:  # every [search] default popped: the hash of before the map
-            d.pop("search")
         if self.truth.kind == "replay":
             d["truth"].pop("replay_file")
         text = json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)

@@ -60,7 +60,7 @@ __all__ = [
     "AgentConfig",
     "ConsensusConfig",
     "PlannerConfig",
-    "SEARCH_DEFAULTS",
+    "SEARCH_HASH_NEUTRAL",
     "SearchConfig",
     "SensorConfig",
     "SimConfig",
@@ -540,10 +540,12 @@ class SearchConfig:
         hi=1e6,
     )
     fusion: str = setting(
-        "min",
-        doc='How an agent fuses its neighbours\' maps in each consensus iteration: ``"min"`` '
-        '(cellwise minimum: a cell anyone has looked at is low) or ``"geometric"`` (the '
-        "consensus weights' average of ``log lambda``, the KLA of Poisson intensities).",
+        "geometric",
+        doc="How an agent fuses its neighbours' maps in each consensus iteration: "
+        '``"geometric"`` (default: the consensus weights\' average of ``log lambda``, the KLA '
+        'of Poisson intensities, as the tracks\' consensus) or ``"min"`` (cellwise minimum: a '
+        "cell anyone has looked at is low). The default by measurement: on ``swarm`` its map "
+        "is calibrated within +6 targets where the minimum's is -13 (``docs/results.md``).",
         choices=SEARCH_FUSION,
     )
     lost: str = setting(
@@ -576,8 +578,11 @@ class SearchConfig:
         return self.cells_x > 0
 
 
-#: Every ``[search]`` default (a scenario at these values hashes as before the map existed).
-SEARCH_DEFAULTS = {
+#: The ``[search]`` values of the first published search results (``docs/results.md``, "Search
+#: and track", 2026-12-24): a field at this value stays out of :meth:`Scenario.config_hash`, so
+#: those results keep their hash; ``fusion`` was ``"min"`` then, the default is now
+#: ``"geometric"`` (measured there). A scenario without a map leaves the whole section out.
+SEARCH_HASH_NEUTRAL = {
     "cells_x": 0,
     "cells_y": 0,
     "prior_targets": None,
