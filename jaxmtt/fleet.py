@@ -24,7 +24,14 @@ from jaxmtt.consensus import (
 )
 from jaxmtt.filters.jpda import gate_threshold
 from jaxmtt.models.motion import ncv_matrices
-from jaxmtt.search.map import SearchGrid, fuse_maps, look_map, return_lost, search_grid
+from jaxmtt.search.map import (
+    SearchGrid,
+    fuse_maps,
+    look_map,
+    prior_per_cell,
+    return_lost,
+    search_grid,
+)
 from jaxmtt.sensors.camera import CameraParams, measure
 from jaxmtt.tracks.management import active_slots, empty_table, gather_slots, scatter_slots
 from jaxmtt.tracks.tracker import tracker_step
@@ -194,9 +201,8 @@ def initial_state(scenario: Scenario, dtype=jnp.float32) -> FleetState:
     sc = scenario.search
     maps = None
     if sc.enabled:
-        prior = scenario.num_targets if sc.prior_targets is None else sc.prior_targets
-        cells = sc.cells_x * sc.cells_y
-        maps = jnp.full((n, sc.cells_y, sc.cells_x), jnp.asarray(prior, dtype) / cells, dtype)
+        prior = jnp.asarray(prior_per_cell(scenario), dtype)
+        maps = jnp.full((n, sc.cells_y, sc.cells_x), prior, dtype)
     return FleetState(
         agents=agents,
         tables=tables,

@@ -183,12 +183,14 @@ def map_target_offset(
     """
     d = track_pos - agent_pos
     dist = jnp.sqrt(jnp.sum(d * d, axis=-1))
-    t_near, has_near = choose_track(dist, info_trace, eligible, d0, "none")
-    t_any, has_any = choose_track(dist, info_trace, eligible, d0, "uncertain")
+    # "uncertain" picks the near track when there is one, else any: one choice serves both
+    t, has_any = choose_track(dist, info_trace, eligible, d0, "uncertain")
+    has_near = jnp.any(eligible & (dist <= d0))
     cdx, cdy = cell_x - agent_pos[0], cell_y - agent_pos[1]
     c, has_cell = choose_cell(cdx, cdy, detectable, v0, period)
-    dx = jnp.where(has_near, d[t_near, 0], jnp.where(has_cell, cdx[c], d[t_any, 0]))
-    dy = jnp.where(has_near, d[t_near, 1], jnp.where(has_cell, cdy[c], d[t_any, 1]))
+    to_cell = has_cell & ~has_near
+    dx = jnp.where(to_cell, cdx[c], d[t, 0])
+    dy = jnp.where(to_cell, cdy[c], d[t, 1])
     return dx, dy, has_near | has_cell | has_any
 
 

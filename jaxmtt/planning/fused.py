@@ -164,11 +164,13 @@ def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl, cells=None):
         pick, has = choose_track(dist, tr_om, valid, d0, pl.search, axis=1)  # [n, B]
         sdx, sdy = _pick(dx, pick), _pick(dy, pick)
     else:
-        near, has_near = choose_track(dist, tr_om, valid, d0, "none", axis=1)
-        anyt, has_any = choose_track(dist, tr_om, valid, d0, "uncertain", axis=1)
+        # "uncertain" picks the near track when there is one, else any (map_target_offset)
+        pick, has_any = choose_track(dist, tr_om, valid, d0, "uncertain", axis=1)
+        has_near = jnp.any(valid & (dist <= d0), axis=1)
         cdx, cdy, has_cell = _cell_offsets(cells, px, py, params.v0, tau)
-        sdx = jnp.where(has_near, _pick(dx, near), jnp.where(has_cell, cdx, _pick(dx, anyt)))
-        sdy = jnp.where(has_near, _pick(dy, near), jnp.where(has_cell, cdy, _pick(dy, anyt)))
+        to_cell = has_cell & ~has_near
+        sdx = jnp.where(to_cell, cdx, _pick(dx, pick))
+        sdy = jnp.where(to_cell, cdy, _pick(dy, pick))
         has = has_near | has_cell | has_any
     sd = jnp.sqrt(sdx * sdx + sdy * sdy)
     return base_velocity_entries(sdx, sdy, sd, has, params.v0[:, None], tau, pl.base_policy_sign)

@@ -47,6 +47,7 @@ from jaxmtt.planning.base_policy import (
 )
 from jaxmtt.planning.belief import Belief, belief_from_table
 from jaxmtt.planning.qvalue import PlanInputs, RewardFn, draw_samples, q_values_from_samples
+from jaxmtt.planning.rollout_model import reads_map
 from jaxmtt.search.map import PlanWindow, cell_centres, plan_window
 from jaxmtt.types import CONFIRMED
 
@@ -172,12 +173,6 @@ def agent_belief(state: FleetState, scenario: Scenario, agent) -> Belief:
     return planning_belief(table, pl.belief_tracks, near=near)
 
 
-def needs_window(scenario: Scenario) -> bool:
-    """Whether the planner's rollouts read the undetected-target map."""
-    pl = scenario.planner
-    return pl.search == "map" or pl.search_reward != "none"
-
-
 def agent_window(
     state: FleetState, params: FleetParams, scenario: Scenario, agent, centres
 ) -> PlanWindow | None:
@@ -185,7 +180,7 @@ def agent_window(
 
     :func:`jaxmtt.search.map.plan_window` of the agent's own map with ``search.plan_cells``.
     """
-    if not needs_window(scenario):
+    if not reads_map(scenario):
         return None
     return plan_window(state.search[agent], params.search, centres, scenario.search.plan_cells)
 
@@ -402,7 +397,7 @@ def nbo_agent_by_agent_decide(scenario: Scenario, *, reward: RewardFn | None = N
         beliefs = _planning_beliefs(state, scenario)
         inputs = PlanInputs(jax.tree.map(lambda a: a[0], beliefs), state.agents.pos, params)
         windows = None
-        if needs_window(scenario):
+        if reads_map(scenario):
             n = state.agents.pos.shape[0]
             windows = jax.vmap(
                 lambda i: agent_window(state, params, scenario, i, state.agents.pos[i][None])

@@ -113,6 +113,12 @@ def mwtp_penalty(
     return penalty
 
 
+def reads_map(scenario: Scenario) -> bool:
+    """Whether the rollouts read the undetected-target map (map search or the search term)."""
+    pl = scenario.planner
+    return pl.search == "map" or pl.search_reward != "none"
+
+
 def search_window(inputs: PlanInputs, scenario: Scenario) -> PlanWindow | None:
     """The map window of a rollout, or ``None`` when the planner reads no map.
 
@@ -120,7 +126,7 @@ def search_window(inputs: PlanInputs, scenario: Scenario) -> PlanWindow | None:
         ValueError: ``planner.search = "map"`` or a search term without ``inputs.window``.
     """
     pl = scenario.planner
-    if pl.search != "map" and pl.search_reward == "none":
+    if not reads_map(scenario):
         return None
     if inputs.window is None:
         raise ValueError(

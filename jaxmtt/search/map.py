@@ -131,7 +131,6 @@ def search_grid(scenario: Scenario, occ: OcclusionMap, dtype=jnp.float32) -> Sea
     wy = (jnp.asarray(yb, dtype) - y0) / gy
     dt = jnp.asarray(scenario.sim.dt, dtype)
     D = jnp.asarray(sc.diffusion, dtype)
-    prior_targets = scenario.num_targets if sc.prior_targets is None else sc.prior_targets
     if sc.births == "border":
         edge = jnp.zeros((gy, gx), bool)
         edge = edge.at[0, :].set(True).at[-1, :].set(True).at[:, 0].set(True).at[:, -1].set(True)
@@ -146,16 +145,22 @@ def search_grid(scenario: Scenario, occ: OcclusionMap, dtype=jnp.float32) -> Sea
         open=open_fraction(occ, x0, y0, wx, wy, (gy, gx), dtype),
         births=births / jnp.sum(births),
         birth_rate=jnp.asarray(sc.birth_rate, dtype),
-        prior=jnp.asarray(prior_targets, dtype) / (gx * gy),
+        prior=jnp.asarray(prior_per_cell(scenario), dtype),
         ax=jnp.minimum(D * dt / (wx * wx), SPREAD_MAX),
         ay=jnp.minimum(D * dt / (wy * wy), SPREAD_MAX),
         p_d=jnp.asarray(scenario.tracker.p_d, dtype),
     )
 
 
-def initial_map(grid: SearchGrid) -> Float[Array, "Gy Gx"]:
-    """The map at t = 0: ``prior`` in every cell."""
-    return jnp.full(grid.open.shape, grid.prior, grid.open.dtype)
+def prior_per_cell(scenario: Scenario):
+    """Every cell's mass at t = 0 (a number, possibly traced).
+
+    ``search.prior_targets`` (unset: the scenario's number of targets) over the
+    ``cells_x * cells_y`` cells.
+    """
+    sc = scenario.search
+    prior = scenario.num_targets if sc.prior_targets is None else sc.prior_targets
+    return prior / (sc.cells_x * sc.cells_y)
 
 
 def _spread(m: Float[Array, "... L"], a: Float[Array, ""]) -> Float[Array, "... L"]:
