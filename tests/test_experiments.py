@@ -109,6 +109,78 @@ def test_every_backend_gives_identical_trial_files(tmp_path, cache_dir, monkeypa
     assert _trial_bytes(tmp_path / "ray") == ref
 
 
+#: The planners of the paper and its follow-up, in one run (3 epochs: two decisions each).
+PLANNERS = "greedy,agent-by-agent,all-at-once,nbo-agent-by-agent"
+
+#: Every route of a planner run, as ``jaxmtt`` argument lists run one after the other in one
+#: process (``{out}`` is the test's folder). A resume recomputes a lost trial of shard 1.
+_ROUTES = """
+import sys
+from pathlib import Path
+from jaxmtt.cli import main
+out = Path(sys.argv[1])
+args = ["run", "--scenario", "parking", "--policy", sys.argv[2], "--epochs", "3", "--quiet",
+        "--trials", "3", "--seed", "5"]
+def run(name, *extra):
+    assert main([*args, *extra, "--out", str(out / name)]) == 0, name
+run("plain", "--workers", "1")
+run("pool", "--workers", "2")
+run("batch", "--workers", "1", "--batch", "2")
+run("shard1", "--workers", "1", "--shard", "1/2")
+run("shard2", "--workers", "1", "--shard", "2/2")
+assert main(["merge", str(out / "shard1"), str(out / "shard2"), "--out", str(out / "merged")]) == 0
+(out / "shard1" / "trials" / "agent-by-agent" / "00000.npz").unlink()
+run("shard1", "--workers", "1", "--shard", "1/2")
+try:
+    import ray  # noqa: F401
+except ImportError:
+    sys.exit(0)
+run("ray", "--backend", "ray", "--workers", "2")
+"""
+
+
+@pytest.mark.jitted
+def test_planners_give_identical_trial_files_on_every_route(tmp_path, cache_dir):
+    """The planners (whose DE argmax a last-bit difference would change, docs/comms.md) write
+    the same bytes in-process, in 2 worker processes, in vmapped batches of 2 (the last one
+    padded), as 2 shards merged, on local Ray and after a resume that recomputes a lost trial.
+    Would catch: a route that compiles a planner differently (batching, a worker's flags), a
+    merge or resume that rewrites a planner's file, draws that depend on the route.
+
+    The runs use XLA's default optimisation level (the one ``jaxmtt run`` uses), not the suite's
+    level 0: at level 0 the batched program rounds one control of these 12 files 1 ulp apart
+    (docs/experiments.md, "Bit-identical routes")."""
+    env = _env(cache_dir, XLA_FLAGS="--xla_backend_optimization_level=2")
+    env["XLA_FLAGS"] = env["XLA_FLAGS"].replace("--xla_backend_optimization_level=0", "").strip()
+    proc = subprocess.run(
+        [sys.executable, "-c", _ROUTES, str(tmp_path), PLANNERS],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ref = _trial_bytes(tmp_path / "plain")
+    assert len(ref) == 12
+    # the planners decided: each flew its own velocities (not one shared fallback)
+    last = {
+        p: tuple(
+            np.round(
+                np.load(tmp_path / "plain" / "trials" / p / "00000.npz")["control"][-1], 4
+            ).ravel()
+        )
+        for p in PLANNERS.split(",")
+    }
+    assert len(set(last.values())) == 4
+    for route in ("pool", "batch", "merged", "ray"):
+        if route == "ray" and not (tmp_path / "ray").exists():
+            continue  # Ray is not installed: only this route is skipped
+        assert _trial_bytes(tmp_path / route) == ref, route
+    # the resumed shard recomputed trial 0 of agent-by-agent and kept the rest
+    assert _trial_bytes(tmp_path / "shard1") == {
+        k: v for k, v in ref.items() if k.endswith(("00000.npz", "00002.npz"))
+    }
+
+
 @pytest.mark.jitted
 def test_sigkill_midway_then_rerun_equals_uninterrupted_run(tmp_path, cache_dir, monkeypatch):
     n = 60
