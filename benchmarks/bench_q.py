@@ -9,7 +9,12 @@ Q-value (``docs/planning.md``), on the same samples:
 (c) numpy: the reference the tests check the kernels against (``tests/references/numpy_qvalue.py``,
     imported as ``references.numpy_qvalue``), vectorised over candidates, samples, agents and
     tracks the way a careful numpy user would write it (batched ``np.linalg.inv``, ``einsum``),
-    checked equal to (a).
+    checked equal to (a);
+(d) the ``tracker`` fidelity (``planner.fidelity = "tracker"``: imagined scans with misses, noise
+    and false alarms, JPDA by 5 LBP sweeps; ``jaxmtt.planning.imagined``) for the same population
+    and samples in one jitted call, with one scan key per sample; its ratio to (a) is
+    ``tracker_over_information`` (the median ratio of calls timed round-robin);
+(e) the same with exact JPDA (``planner.rollout_association = "exact"``).
 
 Every JAX call is timed with ``block_until_ready``; compile time is reported separately; the median
 over repeats is written to ``benchmarks/results/bench_q.json``.
@@ -19,12 +24,13 @@ over repeats is written to ``benchmarks/results/bench_q.json``.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import metadata, parser, stats, time_calls, write_json
+from _common import metadata, parser, stats, time_calls, time_interleaved, write_json
 from references import numpy_qvalue
 
 from jaxmtt.config.toml_io import load_scenario
@@ -79,6 +85,32 @@ def main(argv=None) -> int:
         lambda: [jax.block_until_ready(pop_fn(trajs, inputs, U[i : i + 1])) for i in range(P)], reps
     )
 
+    tracker = {}
+    for name, assoc in (("d_tracker_fidelity_lbp", "lbp"), ("e_tracker_fidelity_exact", "exact")):
+        pl = dataclasses.replace(sc.planner, fidelity="tracker", rollout_association=assoc)
+        sc_t = dataclasses.replace(sc, planner=pl)
+        _, scan_keys = draw_samples(jax.random.PRNGKey(0), belief, sc_t)
+        fn = jax.jit(lambda tr, kk, inp, u, sc_t=sc_t: q_values_from_samples(tr, kk, inp, u, sc_t))
+        t0 = time.perf_counter()
+        compiled = fn.lower(trajs, scan_keys, inputs, U).compile()
+        compile_t = time.perf_counter() - t0
+        q_t = np.asarray(jax.block_until_ready(compiled(trajs, scan_keys, inputs, U)))
+        if not np.all(np.isfinite(q_t)):
+            raise SystemExit(f"{name}: non-finite Q-values")
+        t = _median_time(lambda c=compiled, k=scan_keys: c(trajs, k, inputs, U), reps)
+        tracker[name] = {"median_s": t[0], "p10_s": t[1], "p90_s": t[2], "compile_s": compile_t}
+        if assoc == "lbp":
+            # the ratio to (a) from calls timed round-robin (one of each per round), so that a
+            # busy spell of the machine slows both alike
+            pair = time_interleaved(
+                {
+                    "information": lambda: pop_fn(trajs, inputs, U),
+                    "tracker": lambda c=compiled, k=scan_keys: c(trajs, k, inputs, U),
+                },
+                reps,
+            )
+            ratios = pair["tracker"] / pair["information"]
+
     args_np = (np.asarray(trajs), *(np.asarray(a) for a in belief), np.asarray(pos), np.asarray(U))
     q_np = numpy_qvalue.q_values(*args_np, sc)
     max_rel = float(np.max(np.abs(q_np - np.asarray(q_jax)) / np.abs(q_np)))
@@ -97,6 +129,7 @@ def main(argv=None) -> int:
             "compile_s": compile_b,
         },
         "c_numpy_vectorised": {"median_s": c[0], "p10_s": c[1], "p90_s": c[2]},
+        **tracker,
     }
     qps = {k: P / v["median_s"] for k, v in rows.items()}
     print(f"population {P}, 50 samples, horizon 5, 3 agents, 4 targets")
@@ -106,6 +139,12 @@ def main(argv=None) -> int:
     print(
         f"ratio numpy / vmapped JAX: {rows['c_numpy_vectorised']['median_s'] / a[0]:.1f}x; "
         f"per-candidate / vmapped: {b[0] / a[0]:.1f}x"
+    )
+    ratio = float(np.median(ratios))
+    print(
+        f"tracker fidelity (LBP) / information fidelity: {ratio:.1f}x (median of {len(ratios)} "
+        f"interleaved rounds; p10 {np.percentile(ratios, 10):.1f}x, p90 "
+        f"{np.percentile(ratios, 90):.1f}x)"
     )
     config = {
         "population": P,
@@ -117,6 +156,11 @@ def main(argv=None) -> int:
     doc = {
         **metadata("bench_q", args.quick, config),
         "max_rel_diff_numpy_vs_jax": max_rel,
+        "tracker_over_information": ratio,
+        "tracker_over_information_p10_p90": [
+            float(np.percentile(ratios, 10)),
+            float(np.percentile(ratios, 90)),
+        ],
         "results": rows,
         "q_evals_per_s": qps,
     }

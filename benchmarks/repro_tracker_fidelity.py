@@ -1,21 +1,23 @@
-"""Reproduce the ``tracker``-fidelity hang (jaxmtt issue 15); never blocks: a child has a timeout.
+"""The ``tracker``-fidelity Q-value called 1,000 times in a child process with a timeout.
 
 The parent starts a child process that jits ``q_values_from_samples`` with
 ``planner.fidelity = "tracker"`` on the parking lot (belief of ``bench_q.py``), compiles it and
 calls it ``--calls`` times, printing one line per call; the parent kills the child after
-``--timeout`` seconds without a new line and reports whether every call returned. Optional
-``--xla-flags`` go to the child's ``XLA_FLAGS`` (e.g.
-``--xla_cpu_enable_concurrency_optimized_scheduler=false``).
+``--timeout`` seconds without a new line and reports whether every call returned (a hang never
+blocks this script). Optional ``--xla-flags`` go to the child's ``XLA_FLAGS``. With
+``--out FILE`` the summary (calls returned, compile time, median and maximum call time) is
+written as JSON.
 
-What it showed on the 2-core CPU (jax 0.10.2), population 32, 50 samples, horizon 5: with no
-flags the first call never returned (2 of 2 runs; every thread in a futex wait, no CPU used),
-and neither with ``--xla_cpu_use_xnnpack=false`` or an empty ``ynn`` fusion type; with
-``--xla_cpu_multi_thread_eigen=false`` one call returned (12.5 s), the next hung; with
-``--xla_cpu_enable_concurrency_optimized_scheduler=false`` 3 of 3 calls returned, 13 s each.
-Population 8, 10 samples, horizon 3: 6 of 6 calls in 0.3 s. ``planner.fidelity = "tracker"`` is
-refused for planning until this is understood (``jaxmtt.config.check_fidelity_usable``).
+Why it exists (jaxmtt issue 15): the tracker fidelity's first kernel ran the closed loop's
+tracker and consensus inside the rollout (an auction ``while_loop``, exact JPDA, births and
+deletions, vmapped over candidates and samples). On the 2-core CPU (jax 0.10.2) at population
+32, 50 samples, horizon 5 its first call never returned (2 of 2 runs; every thread in a futex
+wait, no CPU used) unless XLA's concurrency-optimised scheduler was switched off, and then took
+13 s per call. The imagined tracker that replaced it (``jaxmtt.planning.imagined``: fixed
+shapes, no ``while_loop``, no auction, no sort) is checked here the way the issue asked: 1,000
+consecutive calls in a subprocess under a timeout (``docs/planning.md``, "The tracker fidelity").
 
-    python benchmarks/repro_tracker_fidelity.py --calls 3 --timeout 120
+    python benchmarks/repro_tracker_fidelity.py --calls 1000 --timeout 120
 """
 
 from __future__ import annotations
@@ -23,9 +25,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 
 def child(population: int, samples: int, horizon: int, calls: int) -> None:
@@ -69,9 +73,10 @@ def main(argv=None) -> int:
     ap.add_argument("--population", type=int, default=32)
     ap.add_argument("--samples", type=int, default=50)
     ap.add_argument("--horizon", type=int, default=5)
-    ap.add_argument("--calls", type=int, default=3)
+    ap.add_argument("--calls", type=int, default=1000)
     ap.add_argument("--timeout", type=float, default=120.0, help="seconds without a new line")
     ap.add_argument("--xla-flags", default="", help="XLA_FLAGS of the child")
+    ap.add_argument("--out", default="", help="write the summary here (JSON)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -93,12 +98,27 @@ def main(argv=None) -> int:
         if not line:
             break
         lines.append(json.loads(line))
-        print(line, end="", flush=True)
+        if lines[-1].get("call", 0) % 100 == 0:  # compile line, then every 100th call
+            print(line, end="", flush=True)
     proc.wait()
     returned = sum("call" in x for x in lines)
-    print(
-        json.dumps({"calls_returned": returned, "calls": args.calls, "hung": returned < args.calls})
-    )
+    times = [x["s"] for x in lines if "call" in x]
+    summary = {
+        "calls_returned": returned,
+        "calls": args.calls,
+        "hung": returned < args.calls,
+        "timeout_s": args.timeout,
+        "compile_s": next((x["compile_s"] for x in lines if "compile_s" in x), None),
+        "median_call_s": statistics.median(times) if times else None,
+        "max_call_s": max(times) if times else None,
+        "population": args.population,
+        "samples": args.samples,
+        "horizon": args.horizon,
+        "xla_flags": args.xla_flags,
+    }
+    print(json.dumps(summary))
+    if args.out:
+        Path(args.out).write_text(json.dumps(summary, indent=1) + "\n")
     return 0 if returned == args.calls else 1
 
 

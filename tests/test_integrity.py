@@ -394,33 +394,31 @@ def test_trial_size_estimate_matches_the_layout():
 
 
 # ---------------------------------------------------------------------------------------------
-# the tracker fidelity is refused (it can hang inside XLA; see docs/planning.md)
+# the tracker fidelity is accepted where a run starts; only its unsupported combination is refused
 # ---------------------------------------------------------------------------------------------
 
 
-def test_tracker_fidelity_is_refused_before_anything_compiles(tmp_path, capsys):
-    import dataclasses
-
-    from jaxmtt.config import ConfigError
-    from jaxmtt.config.builtin_scenarios import builtin
-    from jaxmtt.experiments.run import run_experiment
-    from jaxmtt.planning.policies import make_policy
-
+@pytest.mark.jitted
+def test_tracker_fidelity_is_accepted_by_check_and_run(tmp_path, capsys):
+    """``planner.fidelity = "tracker"`` passes ``scenario check --strict`` and ``jaxmtt run``
+    plans with it; central fusion with it is refused by name before anything compiles. Would
+    catch: a refusal left in a loader or in ``make_policy``, a run path that drops the scan
+    keys."""
     f = tmp_path / "tr.toml"
-    f.write_text('name = "tr"\nbase = "parking"\n[planner]\nfidelity = "tracker"\n')
-    for cmd in (["scenario", "check", str(f)], ["run", "--scenario", str(f), "--trials", "1"]):
-        assert main(cmd) == 2
-        err = capsys.readouterr().err
-        assert 'planner.fidelity = "tracker" is not available for planning' in err
-        assert "deadlock" in err and 'use "information"' in err
-    sc = builtin("parking")
-    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, fidelity="tracker"))
-    with pytest.raises(ConfigError, match="planner.fidelity"):
-        make_policy("greedy", sc)
-    with pytest.raises(ConfigError, match="planner.fidelity"):
-        run_experiment(sc, ["base", "greedy"], trials=1, seed=0, out=tmp_path / "x")
-    assert not (tmp_path / "x").exists()
-    make_policy("base", sc)  # the base policy does not plan
+    body = 'name = "tr"\nbase = "parking"\n[planner]\nfidelity = "tracker"\nsamples = 4\n'
+    f.write_text(body + "horizon = 2\npopulation = 4\ngenerations = 2\n")
+    assert main(["scenario", "check", "--strict", str(f)]) == 0
+    out = tmp_path / "o"
+    args = ["run", "--scenario", str(f), "--policy", "greedy", "--trials", "1", "--epochs", "3"]
+    assert main([*args, "--quiet", "--out", str(out)]) == 0
+    res = np.load(out / "trials" / "greedy" / "00000.npz")
+    assert np.all(np.isfinite(res["control"])) and np.any(res["control"][-1] != 0)
+    capsys.readouterr()
+    bad = tmp_path / "central.toml"
+    bad.write_text(body + 'rollout_fusion = "central"\n')
+    assert main(["scenario", "check", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "planner.rollout_fusion = 'central' needs fidelity = 'information'" in err
 
 
 def test_enormous_trials_are_warned_about(monkeypatch):

@@ -18,13 +18,8 @@ per-agent path.
 
 These comparisons run eagerly (``jax.disable_jit()``, from conftest) in float64; one eager call
 of a new shape costs 10-20 s of per-primitive compilation, the later ones a fraction of a second,
-so every eager case shares one shape. The tracker fidelity and the compiled entry point are
-``@pytest.mark.jitted``.
-
-Note on the tracker fidelity: the closed loop's tracker evaluates the camera noise ``R`` at the
-*predicted* track position (``tracker_step``), the information fidelity at the *sampled* target
-position (``docs/planning.md``), so even noise-free with ``p_d = 1`` the two Q-values differ by a
-few per cent (up to about 10 % here); the sanity test only checks the order of magnitude.
+so every eager case shares one shape. The compiled entry point is ``@pytest.mark.jitted``. The
+tracker fidelity has its own tests (``tests/test_imagined.py``).
 """
 
 from __future__ import annotations
@@ -47,7 +42,6 @@ from jaxmtt.planning.qvalue import (
     consensus_matrix,
     q_values,
     q_values_from_samples,
-    rollout_tracker,
 )
 
 BASE = load_scenario("parking")
@@ -574,57 +568,6 @@ def test_sample_trajectories_moments(x64):
             assert np.all(np.abs(xs.mean(axis=0) - m) <= k_se * se_m), (t, k)
             se_P = np.sqrt((P**2 + np.outer(np.diag(P), np.diag(P))) / n_s)
             assert np.all(np.abs(np.cov(xs, rowvar=False) - P) <= k_se * se_P), (t, k)
-
-
-# ---------------------------------------------------------------------------------------------
-# tracker fidelity
-# ---------------------------------------------------------------------------------------------
-
-_rollout_tracker_jit = jax.jit(rollout_tracker, static_argnames=("scenario",))
-_q_from_samples_jit = jax.jit(q_values_from_samples, static_argnames=("scenario", "impl"))
-
-
-def _tracker_loop(trajs, keys, inputs, scenario) -> np.ndarray:
-    """One (candidate, sample) at a time through the per-object kernel."""
-    out = np.zeros(len(U))
-    for p in range(len(U)):
-        u = jnp.asarray(U[p])
-        vals = [
-            _rollout_tracker_jit(u, trajs[s], keys[s], inputs, scenario=scenario)
-            for s in range(len(keys))
-        ]
-        out[p] = np.mean([float(v) for v in vals])
-    return out
-
-
-@pytest.mark.jitted
-def test_tracker_fidelity_vmapping_matches_loop(x64):
-    sc = make_scenario(fidelity="tracker", comm_range=22.0, weights="metropolis")
-    inputs = plan_inputs(sc)
-    trajs = jnp.asarray(TRAJS)
-    keys = jax.random.split(jax.random.key(3), S)
-    got = np.asarray(_q_from_samples_jit(trajs, keys, inputs, jnp.asarray(U), scenario=sc))
-    np.testing.assert_allclose(got, _tracker_loop(trajs, keys, inputs, sc), rtol=1e-5)
-    # the scan keys matter (p_d = 0.9 and noisy imagined scans)
-    other = jax.random.split(jax.random.key(4), S)
-    got2 = np.asarray(_q_from_samples_jit(trajs, other, inputs, jnp.asarray(U), scenario=sc))
-    assert not np.allclose(got2, got, rtol=1e-6)
-    with pytest.raises(ValueError, match="scan_keys"):
-        q_values_from_samples(trajs, None, inputs, jnp.asarray(U), sc)
-
-
-@pytest.mark.jitted
-def test_tracker_fidelity_noise_free_is_close_to_information(x64):
-    # (almost) noise-free scans with p_d = 1: the tracker sees what the information filter sees;
-    # no consensus (L = 0) so that only the tracker's own update and management differ
-    noise_free = dict(p_d=1.0, noise_scale=1e-8)
-    sc = make_scenario(fidelity="tracker", iterations=0, sim=noise_free, tracker=dict(p_d=1.0))
-    inputs = plan_inputs(sc)
-    keys = jax.random.split(jax.random.key(3), S)
-    q_tr = _tracker_loop(jnp.asarray(TRAJS), keys, inputs, sc)
-    q_info = numpy_q(sc)  # numpy is the information fidelity whatever sc says
-    assert np.all(np.isfinite(q_tr)) and np.all(q_tr > 0)
-    assert np.all((q_tr > 0.5 * q_info) & (q_tr < 2.0 * q_info)), (q_tr, q_info)
 
 
 # ---------------------------------------------------------------------------------------------

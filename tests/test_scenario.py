@@ -742,10 +742,9 @@ MALFORMED = {
         _BASE + "[sim]\ndt = 0.2\n[sim]\nepochs = 3\n",
         "invalid TOML: table [sim] is defined twice (at line 5, column",
     ),
-    "tracker_fidelity": (
-        _BASE + '[planner]\nfidelity = "tracker"\n',
-        'planner.fidelity = "tracker" is not available for planning: its Q-value, jitted at the '
-        "planner's sizes, can deadlock",
+    "tracker_fidelity_central": (
+        _BASE + '[planner]\nfidelity = "tracker"\nrollout_fusion = "central"\n',
+        "planner.rollout_fusion = 'central' needs fidelity = 'information'",
     ),
     "levy_without_n_targets": (
         _MINI.replace(

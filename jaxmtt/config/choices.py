@@ -25,6 +25,7 @@ __all__ = [
     "REWARD_EVERY",
     "ROLLOUT_ALPHA",
     "ROLLOUT_FUSION",
+    "ROLLOUT_SCAN",
     "SEARCH",
     "SEARCH_BIRTHS",
     "SEARCH_FUSION",
@@ -75,6 +76,9 @@ TERMINALS = ("none", "mwtp")
 ROLLOUT_ALPHA = ("divide", "cancel")
 #: ``planner.rollout_fusion``: consensus or the authors' central fusion.
 ROLLOUT_FUSION = ("consensus", "central")
+#: ``planner.rollout_scan``: where the tracker fidelity's imagined scans take their ``p_d``,
+#: noise and clutter from: the simulated sensors or the tracker's model.
+ROLLOUT_SCAN = ("sim", "tracker")
 #: ``planner.reward_every``: the imagined rollout's step.
 REWARD_EVERY = ("epoch", "sensing_step")
 #: ``planner.belief_select``: which confirmed tracks fill the planning belief.

@@ -32,7 +32,15 @@ __all__ = ["HASH_NEUTRAL_DEFAULTS", "Scenario"]
 HASH_NEUTRAL_DEFAULTS = {
     "consensus": {**COMMS_FAULT_DEFAULTS, "max_neighbours": 0},
     "tracker": {"meas_overflow": "error"},
-    "planner": {"local_agents": 0, "search_reward": "none", "search_cutoff": 40.0},
+    "planner": {
+        "local_agents": 0,
+        "search_reward": "none",
+        "search_cutoff": 40.0,
+        "rollout_scan": "sim",
+        "rollout_association": "lbp",
+        "rollout_lbp_iterations": 5,
+        "rollout_clutter_slots": 4,
+    },
     "search": SEARCH_HASH_NEUTRAL,
 }
 

@@ -86,6 +86,46 @@ def target_distances(scenario: Scenario) -> np.ndarray | None:
 DENSE_FOREST = 0.35
 
 
+#: Share of the imagined false alarms' Poisson mass that ``planner.rollout_clutter_slots`` may
+#: cut off before the loader warns.
+CLUTTER_CUT = 0.01
+
+
+def _poisson_tail(lam: float, k: int) -> float:
+    """``P(N > k)`` for ``N ~ Poisson(lam)``."""
+    term = cdf = math.exp(-lam)
+    for c in range(1, k + 1):
+        term *= lam / c
+        cdf += term
+    return max(0.0, 1.0 - cdf)
+
+
+def _imagined_clutter(scenario: Scenario) -> list[str]:
+    """The tracker fidelity's false-alarm slots against the imagined rate of the widest view."""
+    pl = scenario.planner
+    rate = (
+        scenario.sim.clutter_rate if pl.rollout_scan == "sim" else scenario.tracker.clutter_density
+    )
+    src = "sim.clutter_rate" if pl.rollout_scan == "sim" else "tracker.clutter_density"
+    if rate <= 0:
+        return []
+    fov = max(a.sensor.fov for a in scenario.agents)
+    lam = rate * fov * fov
+    k = pl.rollout_clutter_slots
+    cut = _poisson_tail(lam, k)
+    if cut <= CLUTTER_CUT:
+        return []
+    need = k
+    while _poisson_tail(lam, need) > CLUTTER_CUT and need < 64:
+        need += 1
+    return [
+        f"planner.rollout_clutter_slots = {k} holds the imagined false alarms of a scan only "
+        f"{100 * (1 - cut):.0f} % of the time ({src} = {rate:g} gives {lam:.3g} per scan of "
+        f"the {fov:g} m view); the tracker fidelity then imagines less clutter than it assumes; "
+        f"set rollout_clutter_slots >= {need} (cuts at most {100 * CLUTTER_CUT:g} %)"
+    ]
+
+
 def suspicious_settings(scenario: Scenario, written: Mapping[str, Any]) -> list[str]:
     """Messages for settings that are valid but probably unintended (module doc)."""
     out = []
@@ -121,6 +161,8 @@ def suspicious_settings(scenario: Scenario, written: Mapping[str, Any]) -> list[
             f'"{pl.search}" and planner.search_reward "none"); set planner.search = "map" or '
             'search_reward = "gospa", or remove [search]'
         )
+    if pl.fidelity == "tracker":
+        out.extend(_imagined_clutter(scenario))
     k, b = scenario.num_targets, scenario.planner.belief_tracks
     if b < k and scenario.planner.belief_select != "near":  # "near": a local belief, by design
         out.append(

@@ -42,6 +42,7 @@ from jaxmtt.config.choices import (
     REWARDS,
     ROLLOUT_ALPHA,
     ROLLOUT_FUSION,
+    ROLLOUT_SCAN,
     SEARCH,
     SEARCH_BIRTHS,
     SEARCH_FUSION,
@@ -610,9 +611,10 @@ class PlannerConfig:
     )
     fidelity: str = setting(
         "information",
-        doc='``"information"`` (information-filter imagination) or ``"tracker"`` (the full '
-        "tracker step inside the rollout; refused for planning for now, see "
-        ":func:`check_fidelity_usable`).",
+        doc='``"information"`` (the paper\'s perfectly associated imagined sightings) or '
+        '``"tracker"`` (imagined scans with misses, noise and false alarms, associated by JPDA '
+        "inside the rollout: ``rollout_scan``, ``rollout_association``; "
+        '``docs/planning.md``, "The tracker fidelity").',
         choices=FIDELITIES,
     )
     population: int = setting(
@@ -734,6 +736,37 @@ class PlannerConfig:
         lo_open=True,
         hi=LENGTH_MAX,
     )
+    rollout_scan: str = setting(
+        "sim",
+        doc="Tracker fidelity: what the imagined scans' detection probability, noise and false "
+        'alarms are: ``"sim"`` (the simulated sensors: ``sim.p_d``, ``sim.noise_scale``, '
+        '``sim.clutter_rate``) or ``"tracker"`` (the tracker\'s model: ``tracker.p_d``, noise '
+        "``R``, ``tracker.clutter_density``). The imagined tracker always associates with the "
+        "tracker's ``p_d``, ``p_g`` and ``clutter_density``.",
+        choices=ROLLOUT_SCAN,
+    )
+    rollout_association: str = setting(
+        "lbp",
+        doc='Tracker fidelity: how the imagined tracker associates: ``"lbp"`` (loopy belief '
+        'propagation, ``rollout_lbp_iterations`` sweeps) or ``"exact"`` (exact JPDA; its cost '
+        "grows as ``2^min(belief_tracks, belief_tracks + rollout_clutter_slots)``).",
+        choices=ASSOCIATIONS,
+    )
+    rollout_lbp_iterations: int = setting(
+        5,
+        doc="Tracker fidelity: LBP sweeps of the imagined association (0: independent PDA per "
+        "track).",
+        lo=0,
+        hi=1000,
+    )
+    rollout_clutter_slots: int = setting(
+        4,
+        doc="Tracker fidelity: the most false alarms an imagined scan holds (their number is "
+        "Poisson, capped here; ``scenario check`` warns when the cap cuts more than 1 % of the "
+        "rate's mass). No slots when the imagined clutter rate is 0.",
+        lo=0,
+        hi=64,
+    )
     local_agents: int = setting(
         0,
         doc="The fleet an agent imagines in its rollout (agent-by-agent and greedy): ``0`` "
@@ -756,47 +789,42 @@ class PlannerConfig:
                 f"{self.population * self.samples} imagined rollouts per Q-value call: allowed at "
                 f"most {ROLLOUTS_MAX}",
             )
-        if self.search_reward != "none" and self.fidelity == "tracker":
-            raise ConfigError(
-                o,
-                "search_reward",
-                f" = {self.search_reward!r} needs fidelity = 'information' (allowed with "
-                "fidelity = 'tracker': 'none')",
-            )
         if self.rollout_fusion == "central" and self.fidelity == "tracker":
             raise ConfigError(
                 o,
                 "rollout_fusion",
-                " = 'central' needs fidelity = 'information': the tracker fidelity runs the "
-                "closed loop's consensus (allowed: 'consensus' with fidelity = 'tracker')",
+                " = 'central' needs fidelity = 'information': the tracker fidelity's agents "
+                "each track their own scans and fuse them by consensus (allowed: 'consensus' "
+                "with fidelity = 'tracker')",
             )
+        if self.fidelity == "tracker" and self.rollout_association == "exact":
+            k = self.belief_tracks
+            if k > EXACT_JPDA_MAX:
+                raise ConfigError(
+                    o,
+                    "rollout_association",
+                    f" = 'exact' enumerates 2^min(tracks, measurements) events: belief_tracks = "
+                    f"{k} is above {EXACT_JPDA_MAX} (allowed: 'lbp', or belief_tracks <= "
+                    f"{EXACT_JPDA_MAX})",
+                )
 
 
-#: Why ``planner.fidelity = "tracker"`` is refused for planning (None once it is usable again).
-#: Measured on the 2-core CPU (jax 0.10.2): ``q_values_from_samples`` jitted with the tracker
-#: fidelity at the planner's sizes (parking, population 32, 50 samples, horizon 5) compiled in
-#: 8-15 s and then never returned from its first call in 2 of 2 attempts: every one of the 23
-#: threads waited on a futex (the main thread in ``BlockUntilReady``, XLA's Eigen workers idle),
-#: no CPU was used. With ``XLA_FLAGS=--xla_cpu_enable_concurrency_optimized_scheduler=false``
-#: 3 of 3 calls returned, in 13 s each (a decision of agent-by-agent would take minutes); at a
-#: small size (population 8, 10 samples, horizon 3) 6 of 6 calls returned in 0.3 s. See
-#: ``docs/planning.md``.
-TRACKER_FIDELITY_REFUSAL: str | None = (
-    "is not available for planning: its Q-value, jitted at the planner's sizes, can deadlock "
-    "inside XLA's CPU runtime (the call never returns; every thread waits) and takes about 13 s "
-    'per population of 32 when it does return; use "information" (the default) until this is '
-    "fixed (jaxmtt issue 15, docs/planning.md)"
-)
+#: Why ``planner.fidelity = "tracker"`` would be refused for planning (None: it is usable).
+#: Until the imagined tracker (:mod:`jaxmtt.planning.imagined`) replaced the closed loop's
+#: tracker inside the rollout, its Q-value could deadlock in XLA's CPU runtime and took 13 s per
+#: population (``docs/planning.md``, "The tracker fidelity"); kept for a future refusal.
+TRACKER_FIDELITY_REFUSAL: str | None = None
 
 
 def check_fidelity_usable(planner: PlannerConfig) -> None:
-    """Refuse a planner fidelity that cannot be used for planning yet (see the constant above).
+    """Refuse a planner fidelity that cannot be used for planning (none today: the constant).
 
     Called where a scenario enters a run (the scenario file loader, ``make_policy``), before
     anything is compiled; the Q-value kernels themselves stay callable for tests and research.
 
     Raises:
-        ConfigError: ``planner.fidelity`` is ``"tracker"`` (the message says why).
+        ConfigError: ``planner.fidelity`` is ``"tracker"`` while
+            :data:`TRACKER_FIDELITY_REFUSAL` is set (the message says why).
     """
     if planner.fidelity == "tracker" and TRACKER_FIDELITY_REFUSAL is not None:
         raise ConfigError("planner", "fidelity", f' = "tracker" {TRACKER_FIDELITY_REFUSAL}')

@@ -1,4 +1,4 @@
-"""The planner's hot path: the ``information``-fidelity Q-value as element-wise array code.
+"""The planner's hot path: the Q-value as element-wise array code (both fidelities).
 
 Same maths as :func:`jaxmtt.planning.qvalue.rollout_reference` (see ``docs/planning.md``), laid
 out for speed: every entry of every small matrix is its own array whose **trailing** axis is the
@@ -26,6 +26,7 @@ from jaxmtt.consensus.graph import consensus_power, weights_from_degrees, within
 from jaxmtt.models.motion import ncv_predict_cov_entries, ncv_predict_mean_entries, speed_scale
 from jaxmtt.planning.base_policy import base_velocity_entries, choose_cell, choose_track
 from jaxmtt.planning.belief import rollout_steps, step_model
+from jaxmtt.planning.imagined import draw_scans, imagined_scan, imagined_update, scan_model
 from jaxmtt.planning.rollout_model import (
     mwtp_penalty,
     rollout_params,
@@ -38,6 +39,7 @@ from jaxmtt.utils.linalg import (
     Mat2,
     Sym2,
     Sym4,
+    axis_sum,
     full2,
     inv_sym4,
     matvec_sym4,
@@ -94,8 +96,9 @@ def plan_values_fused(
     plans: Float[Array, "P Np n 2"],
     planned: Bool[Array, "Np n"] | None,
     scenario: Scenario,
+    scan_keys: Array | None = None,
 ) -> Float[Array, " P"]:
-    """Values of a population of plans, ``information`` fidelity, element-wise layout.
+    """Values of a population of plans, element-wise layout (both fidelities).
 
     ``plans [P, Np, n, 2]`` and ``planned [Np, n]`` (None: every agent-period) as in
     :func:`jaxmtt.planning.qvalue.rollout_plan_reference`: MCR's candidates are one-period
@@ -113,14 +116,22 @@ def plan_values_fused(
 
     With ``planner.rollout_fusion = "central"`` there is one belief by construction (every
     sighting adds its full information to it): the shared path with weight 1 instead of 1/n.
+
+    ``planner.fidelity = "tracker"``: the same two paths with every agent's imagined scans
+    associated by JPDA (:mod:`jaxmtt.planning.imagined`); ``scan_keys`` (one per trajectory)
+    draw the scans, shared by every candidate.
     """
     cs, pl = scenario.consensus, scenario.planner
     inputs = inputs._replace(params=rollout_params(inputs.params, scenario))
     acts = (plans, planned)
-    if pl.rollout_fusion == "central":
+    tracker = pl.fidelity == "tracker"
+    if tracker and scan_keys is None:
+        raise ValueError("the tracker fidelity needs scan_keys (one key per trajectory)")
+    keys = scan_keys if tracker else None
+    if pl.rollout_fusion == "central":  # the information fidelity only (checked)
         return _q_shared(trajs, inputs, acts, scenario, weight=1.0)
     if cs.iterations == 0:
-        return _q_per_agent(trajs, inputs, acts, scenario)
+        return _q_per_agent(trajs, inputs, acts, scenario, scan_keys=keys)
     tau = scenario.sim.period
     pos = inputs.agent_pos
     d = pos[:, None, :] - pos[None, :, :]
@@ -130,8 +141,8 @@ def plan_values_fused(
     n = plans.shape[2]
     return jax.lax.cond(
         complete,
-        lambda: _q_shared(trajs, inputs, acts, scenario, weight=1.0 / n),
-        lambda: _q_per_agent(trajs, inputs, acts, scenario),
+        lambda: _q_shared(trajs, inputs, acts, scenario, weight=1.0 / n, scan_keys=keys),
+        lambda: _q_per_agent(trajs, inputs, acts, scenario, scan_keys=keys),
     )
 
 
@@ -237,11 +248,29 @@ def _obs_info(yx, yy, px, py, vis, cams):
     return Sym2(*noise_inv_entries(dx, dy, alpha, r0, seen=seen))
 
 
-def _q_shared(trajs, inputs, acts, scenario, *, weight: float):
+def _imagined_scans(scan_keys, trajs, n: int, P: int, dtype, scenario, occ):
+    """The tracker fidelity's model, its scan draws ``[K, n, ..., B]`` and occlusion test."""
+    model = scan_model(scenario)
+    K, T = trajs.shape[1] - 1, trajs.shape[2]
+    draws = draw_scans(scan_keys, K, n, T, model.clutter_slots, dtype)
+    draws = _map(lambda a: jnp.tile(a, (1,) * (a.ndim - 1) + (P,)), draws)  # samples -> B
+
+    def visible_fn(x, y):
+        return _visible(occ, x, y)
+
+    return model, draws, visible_fn
+
+
+def _q_shared(trajs, inputs, acts, scenario, *, weight: float, scan_keys=None):
     """One belief per track (complete graph or central fusion, see :func:`q_values_fused`).
 
     ``weight`` multiplies every agent's sighting information: ``1/n`` for the consensus average,
     1 for central fusion.
+
+    With ``scan_keys`` (the ``tracker`` fidelity, consensus on a complete graph): every agent
+    updates the shared predicted belief with its own imagined scan by JPDA
+    (:func:`jaxmtt.planning.imagined.imagined_update`), and the consensus average of the
+    agents' information (weight ``1/n`` each) is the next shared belief.
     """
     belief, params = inputs.belief, inputs.params
     pl = scenario.planner
@@ -260,6 +289,25 @@ def _q_shared(trajs, inputs, acts, scenario, *, weight: float):
     vis = _visible_samples(trajs, params.occ, P) & valid[0][None]  # [K1, T, B]
     v_max = params.v_max[:, None]
     cams = params.cams
+    n, T = px.shape[0], trajs.shape[2]
+    tracker = scan_keys is not None
+    if tracker:
+        model, draws, visible_fn = _imagined_scans(
+            scan_keys, trajs, n, P, dtype, scenario, params.occ
+        )
+
+    def tracker_update(cov, mean, yx, yy, vk, px, py, draw):
+        """Every agent's JPDA update of the shared belief, averaged in information form."""
+        scan = imagined_scan(yx, yy, vk, px, py, cams, draw, model)
+        covn = _map(lambda a: jnp.broadcast_to(a, (n, T, P * S)), cov)
+        meann = tuple(jnp.broadcast_to(a, (n, T, P * S)) for a in mean)
+        upd = imagined_update(covn, meann, valid, px, py, cams, scan, model, visible_fn)
+        om = inv_sym4(upd.cov)
+        q = matvec_sym4(om, upd.mean)
+        om = _map(lambda e: weight * jnp.sum(e, axis=0), om)
+        q = tuple(weight * jnp.sum(e, axis=0) for e in q)
+        cov = inv_sym4(om)
+        return cov, matvec_sym4(cov, q), om.pp.a + om.pp.d + om.vv.a + om.vv.d
 
     def prepare(carry, first):
         return None
@@ -271,7 +319,7 @@ def _q_shared(trajs, inputs, acts, scenario, *, weight: float):
             mean[0][None], mean[1][None], tr_om[None], px, py, valid, params, tau, pl, cells
         )
 
-    def advance(carry, aux, yx, yy, vk, ax, ay):
+    def advance(carry, aux, yx, yy, vk, ax, ay, draw=None):
         """Move, predict, observe and collect the reward of one imagined step."""
         px, py, cov, mean, tr_om, total, smass = carry
         px, py = _move(px, py, ax, ay, v_max, h)
@@ -281,9 +329,12 @@ def _q_shared(trajs, inputs, acts, scenario, *, weight: float):
                 total = total + search_reward(wcols[3], smass, pl.search_cutoff)
         mean = ncv_predict_mean_entries(*mean, h)
         cov = ncv_predict_cov_entries(cov, h, qa, qb, qc)
-        J = _weighted_obs_info(yx, yy, px, py, vk, cams, weight)
-        tr_om = trace_inv_sym4(cov) + J.a + J.d
-        cov, mean = _woodbury_update(cov, mean, J, yx, yy)
+        if tracker:
+            cov, mean, tr_om = tracker_update(cov, mean, yx, yy, vk, px, py, draw)
+        else:
+            J = _weighted_obs_info(yx, yy, px, py, vk, cams, weight)
+            tr_om = trace_inv_sym4(cov) + J.a + J.d
+            cov, mean = _woodbury_update(cov, mean, J, yx, yy)
         if pl.reward == "info_trace":
             per = tr_om
         else:
@@ -296,13 +347,14 @@ def _q_shared(trajs, inputs, acts, scenario, *, weight: float):
     smass = None if wcols is None else wcols[3]
     carry = (px, py, cov, mean, tr_om, jnp.zeros((P * S,), dtype), smass)
     carry = _map(lambda a: jnp.broadcast_to(a, (*a.shape[:-1], P * S)), carry)
-    carry = _horizon(carry, ys, vis, plan, m, (prepare, base_of, advance))
+    fns = (prepare, base_of, advance)
+    carry = _horizon(carry, ys, vis, plan, m, fns, draws if tracker else None)
     px, py, cov, _, _, total, _ = carry
     total = total - _terminal(ys[-1], vis[-1], cov.pp.a + cov.pp.d, px, py, params, pl)
     return jnp.mean(total.reshape(P, S), axis=1)
 
 
-def _horizon(carry, ys, vis, plan, m: int, fns):
+def _horizon(carry, ys, vis, plan, m: int, fns, extra=None):
     """The ``K`` imagined steps: ``advance`` with the plan's actions, the base policy's elsewhere.
 
     ``plan = (ux, uy, planned)``: the candidates' velocities ``[Np, n, B]`` for the first ``Np``
@@ -318,6 +370,9 @@ def _horizon(carry, ys, vis, plan, m: int, fns):
     action is computed at every step, also where the plan overrides it (a few percent of a step).
     An MCR population (one period, every agent planned) keeps its candidates out of the loop's
     inputs: step 0 flies them, every later period the base policy.
+
+    ``extra``: more per-step inputs (a pytree with a leading axis of the ``K`` steps, e.g. the
+    tracker fidelity's scan draws), passed to ``advance`` as its last argument.
     """
     prepare, base_of, advance = fns
     ux, uy, planned = plan
@@ -341,12 +396,18 @@ def _horizon(carry, ys, vis, plan, m: int, fns):
         def choose(x, bx, by):
             return jnp.where(x[6], x[4], bx), jnp.where(x[6], x[5], by)
 
+    more = () if extra is None else (extra,)
+    xs = (*xs, *more)
+
+    def last(x):
+        return (x[-1],) if more else ()
+
     if m == 1:
 
         def step(c, x):
             aux = prepare(c, x[3])
             ax, ay = choose(x, *base_of(c, aux))
-            return advance(c, aux, x[0], x[1], x[2], ax, ay), None
+            return advance(c, aux, x[0], x[1], x[2], ax, ay, *last(x)), None
 
         return jax.lax.scan(step, carry, xs, unroll=_UNROLL)[0]
     start = jnp.asarray(steps % m == 0)  # the step starts a control period
@@ -357,7 +418,7 @@ def _horizon(carry, ys, vis, plan, m: int, fns):
         aux = prepare(state, x[3])
         cx, cy = choose(x, *base_of(state, aux))
         ax, ay = jnp.where(new, cx, hx), jnp.where(new, cy, hy)
-        return (advance(state, aux, x[0], x[1], x[2], ax, ay), (ax, ay)), None
+        return (advance(state, aux, x[0], x[1], x[2], ax, ay, *last(x)), (ax, ay)), None
 
     shape = carry[0].shape
     hold = (jnp.zeros(shape, carry[0].dtype), jnp.zeros(shape, carry[0].dtype))
@@ -434,8 +495,19 @@ def _weighted_obs_info(yx, yy, px, py, vis, cams, weight: float) -> Sym2:
     return Sym2(*acc)
 
 
-def _q_per_agent(trajs: Float[Array, "S N1 T 4"], inputs: PlanInputs, acts, scenario: Scenario):
-    """One belief per agent, mixed by ``W^L`` (any graph)."""
+def _q_per_agent(
+    trajs: Float[Array, "S N1 T 4"],
+    inputs: PlanInputs,
+    acts,
+    scenario: Scenario,
+    scan_keys: Array | None = None,
+):
+    """One belief per agent, mixed by ``W^L`` (any graph).
+
+    With ``scan_keys`` (the ``tracker`` fidelity) each agent's predicted tracks are updated by
+    its imagined scan through JPDA (:func:`jaxmtt.planning.imagined.imagined_update`) instead of
+    the perfectly associated information update; the rest of the rollout is the same.
+    """
     belief, params = inputs.belief, inputs.params
     pl, cs = scenario.planner, scenario.consensus
     dtype = belief.mean.dtype
@@ -457,13 +529,29 @@ def _q_per_agent(trajs: Float[Array, "S N1 T 4"], inputs: PlanInputs, acts, scen
     v_max = params.v_max[:, None]
     eye = jnp.eye(n, dtype=dtype)[:, :, None]
 
-    def observe(px, py, cov, omega, q, yx, yy, vk, ax, ay):
+    tracker = scan_keys is not None
+    if tracker:
+        model, draws, visible_fn = _imagined_scans(
+            scan_keys, trajs, n, P, dtype, scenario, params.occ
+        )
+
+    def observe(px, py, cov, omega, q, yx, yy, vk, ax, ay, draw=None):
         """Move, predict and observe: the agents' beliefs before consensus."""
         mean = matvec_sym4(cov, q)
         px, py = _move(px, py, ax, ay, v_max, h)
-        # predict (covariance form) and back to information form
         mean = ncv_predict_mean_entries(*mean, h)
-        omega = inv_sym4(ncv_predict_cov_entries(cov, h, qa, qb, qc))
+        cov = ncv_predict_cov_entries(cov, h, qa, qb, qc)
+        if tracker:
+            # the imagined scans, associated by JPDA, then back to information form
+            cams = params.cams
+            scan = imagined_scan(yx, yy, vk, px, py, cams, draw, model)
+            cov = _map(lambda a: jnp.broadcast_to(a, (n, T, B)), cov)
+            mean = tuple(jnp.broadcast_to(a, (n, T, B)) for a in mean)
+            upd = imagined_update(cov, mean, valid, px, py, cams, scan, model, visible_fn)
+            omega = inv_sym4(upd.cov)
+            return px, py, omega, matvec_sym4(omega, upd.mean)
+        # predict (covariance form) and back to information form
+        omega = inv_sym4(cov)
         q = matvec_sym4(omega, mean)
         # observe the sampled targets
         J = _obs_info(yx, yy, px, py, vk, params.cams)
@@ -513,10 +601,10 @@ def _q_per_agent(trajs: Float[Array, "S N1 T 4"], inputs: PlanInputs, acts, scen
             mean[0], mean[1], tr_om, carry[0], carry[1], valid, params, tau, pl, cells
         )
 
-    def advance(carry, aux, yx, yy, vk, ax, ay):
+    def advance(carry, aux, yx, yy, vk, ax, ay, draw=None):
         px, py, _, _, total, smass = carry
         cov, omega, q, r = aux
-        px, py, omega, q = observe(px, py, cov, omega, q, yx, yy, vk, ax, ay)
+        px, py, omega, q = observe(px, py, cov, omega, q, yx, yy, vk, ax, ay, draw)
         total = total + r
         if wcols is not None:
             smass = _look_all(smass, wcols, win, px, py, params.cams.fov)
@@ -529,10 +617,11 @@ def _q_per_agent(trajs: Float[Array, "S N1 T 4"], inputs: PlanInputs, acts, scen
     win, wcols = _window_arrays(inputs, scenario) or (None, None)
     smass = None if wcols is None else jnp.broadcast_to(wcols[3], (wcols[3].shape[0], B))
     carry = (px, py, omega, q, jnp.zeros((B,), dtype), smass)
-    carry = _horizon(carry, ys, vis, plan, m, (prepare, base_of, advance))
+    fns = (prepare, base_of, advance)
+    carry = _horizon(carry, ys, vis, plan, m, fns, draws if tracker else None)
     px, py, omega, q, total, _ = carry
     cov, _, _, r = mix_reward(px, py, omega, q)
-    pos_trace = _lsum(cov.pp.a + cov.pp.d, 0) / n  # fleet mean [T, B]
+    pos_trace = axis_sum(cov.pp.a + cov.pp.d, 0) / n  # fleet mean [T, B]
     total = total + r - _terminal(ys[-1], vis[-1], pos_trace, px, py, params, pl)
     return jnp.mean(total.reshape(P, S), axis=1)
 
@@ -561,30 +650,18 @@ def _visible(occ, yx: Array, yy: Array) -> Array:
     return out
 
 
-def _lsum(x: Array, axis: int) -> Array:
-    """Sum over a short axis as element-wise adds.
-
-    XLA CPU compiles a reduce over a non-minor axis of these layouts to a slow loop.
-    """
-    parts = [jax.lax.index_in_dim(x, i, axis, keepdims=False) for i in range(x.shape[axis])]
-    out = parts[0]
-    for p in parts[1:]:
-        out = out + p
-    return out
-
-
 def _consensus_power(px, py, comm_range: float, kind: str, iterations: int, eye) -> Array:
     """``W^L`` per batch member, ``[n, n, B]``: :mod:`jaxmtt.consensus.graph`'s rules.
 
     The edge test (:func:`within_range`), the weights (:func:`weights_from_degrees`) and the power
     (:func:`consensus_power`) are the graph module's, broadcast over the batch; the sums over
-    agents are element-wise adds (:func:`_lsum`).
+    agents are element-wise adds (:func:`jaxmtt.utils.linalg.axis_sum`).
     """
     dx = px[:, None, :] - px[None, :, :]
     dy = py[:, None, :] - py[None, :, :]
     adj = within_range(dx * dx + dy * dy, comm_range) & (eye == 0)
-    deg = _lsum(adj.astype(px.dtype), 1)  # [n, B]
-    W = weights_from_degrees(adj, deg, eye > 0, kind, row_sum=lambda off: _lsum(off, 1))
+    deg = axis_sum(adj.astype(px.dtype), 1)  # [n, B]
+    W = weights_from_degrees(adj, deg, eye > 0, kind, row_sum=lambda off: axis_sum(off, 1))
     return consensus_power(
-        W, iterations, matmul=lambda W, A: _lsum(W[:, :, None, :] * A[None, :, :, :], 1)
+        W, iterations, matmul=lambda W, A: axis_sum(W[:, :, None, :] * A[None, :, :, :], 1)
     )

@@ -68,6 +68,10 @@ def nominal_trajectory(belief: Belief, scenario: Scenario) -> Float[Array, "1 K1
     return jnp.concatenate([belief.mean[None], xs], axis=0)[None]
 
 
+#: Folded into a DE key for the key of the ``tracker`` fidelity's imagined scans.
+SCAN_TAG = 0x5CA4
+
+
 def plan_values(
     inputs: PlanInputs,
     plans: Float[Array, "P N n 2"],
@@ -76,6 +80,7 @@ def plan_values(
     *,
     impl: str = "fused",
     reward: RewardFn | None = None,
+    scan_key: jax.Array | None = None,
 ) -> Float[Array, " P"]:
     """The NBO objective of a population of joint plans: one call for the whole population.
 
@@ -87,14 +92,19 @@ def plan_values(
         scenario: Static configuration (horizon, reward, terminal, consensus).
         impl: ``"fused"`` or ``"reference"`` (as the MCR Q-value).
         reward: A custom reward of one imagined step (:data:`jaxmtt.planning.qvalue.RewardFn`).
+        scan_key: The ``tracker`` fidelity's key of the imagined scans along the nominal
+            trajectory (shared by every plan); None: a fixed key.
 
     Returns:
         ``[P]``: the rollout's sum of rewards minus its terminal cost on the nominal trajectory
         (maximised).
     """
     traj = nominal_trajectory(inputs.belief, scenario)
+    keys = None
+    if scenario.planner.fidelity == "tracker":
+        keys = (jax.random.PRNGKey(0) if scan_key is None else scan_key)[None]
     return plan_values_from_samples(
-        traj, None, inputs, plans, planned, scenario, impl=impl, reward=reward
+        traj, keys, inputs, plans, planned, scenario, impl=impl, reward=reward
     )
 
 
@@ -199,11 +209,12 @@ def optimise_agent(
     mine = planned.at[:, i].set(True)
     center = _heading(base_u[i])[None]
     lower, upper = _polar_box(inputs.params.v_max[i][None], center, N)
+    scan_key = jax.random.fold_in(key, SCAN_TAG)
 
     def fitness(pop):
         own = _plans_of(pop, 1, N)[..., 0, :]  # [P, N, 2]
         plans = jnp.broadcast_to(plan, (pop.shape[0], N, n, 2)).at[:, :, i].set(own)
-        return plan_values(inputs, plans, mine, scenario, reward=reward)
+        return plan_values(inputs, plans, mine, scenario, reward=reward, scan_key=scan_key)
 
     flown = base_plan(inputs, plan, planned, scenario)[:, i][:, None]  # [N, 1, 2]
     const = jnp.broadcast_to(base_u[i], (N, 1, 2))
@@ -287,8 +298,11 @@ def optimise_joint(
     center = _heading(base_u)
     lower, upper = _polar_box(inputs.params.v_max, center, N)
 
+    scan_key = jax.random.fold_in(key, SCAN_TAG)
+
     def fitness(pop):
-        return plan_values(inputs, _plans_of(pop, n, N), None, scenario, reward=reward)
+        plans = _plans_of(pop, n, N)
+        return plan_values(inputs, plans, None, scenario, reward=reward, scan_key=scan_key)
 
     plan0, planned0 = _base_start(base_u, N)
     flown = base_plan(inputs, plan0, planned0, scenario)

@@ -8,8 +8,9 @@ Two implementations of the ``information`` fidelity compute the same numbers:
   array whose trailing axis is the (candidate x sample) batch, so XLA compiles it to element-wise
   loops (no tiny batched matmuls or LAPACK calls).
 
-The ``tracker`` fidelity (:func:`rollout_tracker`) replays the closed loop's own tracker and
-consensus on noisy imagined scans.
+The ``tracker`` fidelity runs the fused kernel's per-agent rollout with the imagined tracker
+(:mod:`jaxmtt.planning.imagined`): imagined scans with misses, noise and false alarms,
+associated by JPDA, fused by consensus by label.
 
 :func:`q_values` is the public entry: one call evaluates a whole population of candidates over
 all samples; jit it (or a function around it) at the call site.
@@ -31,10 +32,9 @@ import jax.numpy as jnp
 from jaxmtt.consensus import consensus_weights, proximity_graph
 from jaxmtt.consensus.graph import consensus_power
 from jaxmtt.filters.kalman import predict
-from jaxmtt.fleet import FleetParams, observe_track_fuse
+from jaxmtt.fleet import FleetParams
 from jaxmtt.models.motion import H_POS, clip_speed
 from jaxmtt.planning.base_policy import (
-    base_policy,
     base_velocity,
     base_velocity_entries,
     map_target_offset,
@@ -54,7 +54,6 @@ from jaxmtt.planning.rollout_model import (
     search_window,
 )
 from jaxmtt.sensors.camera import in_fov, noise_inv
-from jaxmtt.types import CONFIRMED, TrackTable
 from jaxmtt.utils.linalg import psd_inv, symmetrize
 from jaxmtt.world.occlusion import occluded_batch
 
@@ -283,88 +282,6 @@ def rollout_plan_reference(
     return (total, acts[::m]) if return_actions else total
 
 
-def _table_from_belief(belief: Belief, window: int) -> TrackTable:
-    T = belief.mean.shape[0]
-    return TrackTable(
-        mean=belief.mean,
-        cov=belief.cov,
-        status=jnp.where(belief.valid, CONFIRMED, 0).astype(jnp.int32),
-        history=jnp.broadcast_to(belief.valid[:, None], (T, window)),
-        n_counted=jnp.where(belief.valid, window, 0).astype(jnp.int32),
-        label=jnp.where(belief.valid, jnp.arange(T), -1).astype(jnp.int32),
-    )
-
-
-def rollout_tracker(
-    first_action: Float[Array, "n 2"] | Float[Array, "Np n 2"],
-    traj: Float[Array, "N1 T 4"],
-    key: Array,
-    inputs: PlanInputs,
-    scenario: Scenario,
-    *,
-    reward: RewardFn | None = None,
-    planned: Bool[Array, "Np n"] | None = None,
-) -> Float[Array, ""]:
-    """Sum of rewards of one imagined rollout, ``tracker`` fidelity (the closed loop's code).
-
-    ``key`` drives the imagined scans; pass the same key for every candidate of a sample.
-    ``first_action`` is the first period's joint action, or a plan ``[Np, n, 2]`` with
-    ``planned [Np, n]`` (as in :func:`rollout_plan_reference`).
-    """
-    plan = first_action[None] if first_action.ndim == 2 else first_action
-    if planned is None:
-        planned = jnp.ones(plan.shape[:2], bool)
-    belief = inputs.belief
-    params = rollout_params(inputs.params, scenario)
-    dtype = belief.mean.dtype
-    pl, tr, sim = scenario.planner, scenario.tracker, scenario.sim
-    tau = sim.period
-    m, h = rollout_steps(scenario)
-    Fn, Qn = step_model(scenario)
-    F, Q = jnp.asarray(Fn, dtype), jnp.asarray(Qn, dtype)
-    n = inputs.agent_pos.shape[0]
-    T = belief.mean.shape[0]
-    if T > tr.max_tracks:
-        raise ValueError(f"belief has {T} slots; tracker.max_tracks = {tr.max_tracks} is smaller")
-    table = _table_from_belief(belief, tr.window)
-    tables = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *a.shape)), table)
-    next_label = jnp.full((n,), T, jnp.int32)
-
-    def step(carry, xs):
-        pos, tables, next_label, act = carry
-        k, kk = xs
-        base = jax.vmap(
-            partial(base_policy, period=tau, sign=pl.base_policy_sign, search=pl.search)
-        )(pos, tables, v0=params.v0, d0=params.d0)
-        new = _period_action(plan, planned, k, m, base)
-        act = jnp.where(k % m == 0, jax.vmap(clip_speed)(new, params.v_max), act)
-        pos = pos + h * act
-        y = traj[k + 1, :, :2]
-        vis = belief.valid & ~occluded_batch(params.occ, y)
-        tables, next_label, _ = observe_track_fuse(
-            kk, tables, next_label, pos, y, vis, params, scenario, F, Q
-        )
-        omega = jax.vmap(jax.vmap(psd_inv))(tables.cov)
-        r = _step_reward(omega, tables.status == CONFIRMED, pl.reward, reward, cov=tables.cov)
-        return (pos, tables, next_label, act), r
-
-    K = pl.horizon * m
-    keys = jax.random.split(key, K)
-    carry0 = (inputs.agent_pos, tables, next_label, jnp.zeros_like(plan[0]))
-    (pos, tables, _, _), rewards = jax.lax.scan(step, carry0, (jnp.arange(K), keys))
-    total = jnp.sum(rewards)
-    if pl.terminal == "none":
-        return total
-    # belief track t lives in slot t under label t while some agent still holds it
-    held = (tables.status[:, :T] == CONFIRMED) & (tables.label[:, :T] == jnp.arange(T))
-    ptr = tables.cov[:, :T, 0, 0] + tables.cov[:, :T, 1, 1]
-    count = jnp.sum(held, axis=0)
-    pos_trace = jnp.sum(jnp.where(held, ptr, 0.0), axis=0) / jnp.maximum(count, 1)
-    y = traj[-1, :, :2]
-    vis = belief.valid & (count > 0) & ~occluded_batch(params.occ, y)
-    return total - terminal_cost(y, vis, pos_trace, pos, params, scenario)
-
-
 def q_values_from_samples(
     trajs: Float[Array, "S N1 T 4"],
     scan_keys: Array | None,
@@ -402,15 +319,17 @@ def plan_values_from_samples(
     Args:
         trajs: Target trajectories ``[S, K + 1, T, 4]`` (sampled for MCR; the one nominal
             trajectory for NBO).
-        scan_keys: One key per trajectory (the ``tracker`` fidelity), else None.
+        scan_keys: One key per trajectory (the ``tracker`` fidelity: they draw the imagined
+            scans, shared by every plan), else None.
         inputs: Belief, agent positions and fleet parameters.
         plans: Candidate joint plans ``[P, Np, n, 2]``: the velocity of every agent in each of
             the first ``Np`` control periods (``Np <= planner.horizon``).
         planned: Which agent-periods follow the plan ``[Np, n]`` (the others fly the base
             policy, see :func:`rollout_plan_reference`); None: all of them.
         scenario: Static configuration.
-        impl: ``"fused"`` or ``"reference"`` for the ``information`` fidelity.
-        reward: A custom reward (:data:`RewardFn`).
+        impl: ``"fused"`` or ``"reference"`` for the ``information`` fidelity (the tracker
+            fidelity has the fused implementation only).
+        reward: A custom reward (:data:`RewardFn`; information fidelity only).
 
     Returns:
         ``[P]``: the sum of the horizon's rewards (minus the terminal cost) averaged over the
@@ -423,22 +342,20 @@ def plan_values_from_samples(
             f"{scenario.planner.horizon}"
         )
     fid = scenario.planner.fidelity
-    if impl == "fused" and fid == "information" and reward is None:
+    if fid == "tracker":
+        if reward is not None:
+            raise ValueError(
+                "a custom reward runs on the information fidelity's reference rollout; the "
+                "tracker fidelity computes the built-in rewards only (planner.reward)"
+            )
+        if scan_keys is None:
+            raise ValueError("the tracker fidelity needs scan_keys (one key per trajectory)")
+    if (impl == "fused" and reward is None) or fid == "tracker":
         from jaxmtt.planning.fused import plan_values_fused
 
-        return plan_values_fused(trajs, inputs, plans, planned, scenario)
+        return plan_values_fused(trajs, inputs, plans, planned, scenario, scan_keys)
     if planned is None:
         planned = jnp.ones((n_plan, n), bool)
-    if fid == "tracker":
-        if scan_keys is None:
-            raise ValueError("the tracker fidelity needs scan_keys (one key per sample)")
-        one = jax.vmap(
-            lambda u, tr, kk: rollout_tracker(
-                u, tr, kk, inputs, scenario, reward=reward, planned=planned
-            ),
-            in_axes=(None, 0, 0),
-        )
-        return jax.vmap(lambda u: jnp.mean(one(u, trajs, scan_keys)))(plans)
     if impl == "reference" or reward is not None:
         one = jax.vmap(
             lambda u, tr: rollout_plan_reference(u, planned, tr, inputs, scenario, reward=reward),

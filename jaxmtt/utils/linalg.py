@@ -127,6 +127,35 @@ class Sym4(NamedTuple):
     vv: Sym2
 
 
+def axis_sum(x: Array, axis: int) -> Array:
+    """Sum over a short axis as element-wise adds of its slices, in order.
+
+    XLA CPU compiles a reduce over a non-minor axis of the entry layouts (batch trailing) to a
+    slow loop; the adds fuse with their producers.
+    """
+    parts = [jax.lax.index_in_dim(x, i, axis, keepdims=False) for i in range(x.shape[axis])]
+    out = parts[0]
+    for p in parts[1:]:
+        out = out + p
+    return out
+
+
+def exclusive_sum(x: Array, axis: int) -> Array:
+    """``sum_{k != i} x_k`` for every ``i`` along ``axis``, from prefix and suffix sums.
+
+    Adds only (no ``total - x_i``), so a dominant term does not wipe out the others in float32.
+    Two cumulative sums (XLA fuses them with their producers; slices of a middle axis made XLA
+    recompute the producers in every slice, 4x slower in the tracker fidelity's LBP).
+    """
+    incl = jax.lax.cumsum(x, axis=axis)
+    rev = jax.lax.cumsum(x, axis=axis, reverse=True)
+    n = x.shape[axis]
+    zero = jnp.zeros_like(jax.lax.slice_in_dim(x, 0, 1, axis=axis))
+    before = jnp.concatenate([zero, jax.lax.slice_in_dim(incl, 0, n - 1, axis=axis)], axis=axis)
+    after = jnp.concatenate([jax.lax.slice_in_dim(rev, 1, n, axis=axis), zero], axis=axis)
+    return before + after
+
+
 def inv_sym2(m: Sym2) -> Sym2:
     """Closed-form inverse of a symmetric 2x2 matrix (entry-wise :func:`inv2x2`)."""
     det = m.a * m.d - m.b * m.b
