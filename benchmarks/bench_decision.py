@@ -4,10 +4,11 @@ Settings: the parking scenario at its defaults (3 UAVs, 4 targets, 50 samples, h
 16 x 10 per agent, all-at-once 8 per dimension).
 
 **Decision latency.** The decision state is the fleet after a few base-policy epochs of a parking
-trial (all targets in the initial views confirmed). For each policy the jitted decision function
-is compiled once (compile seconds reported separately), then the policies are called
-round-robin, ``--repeats`` times each with fresh keys; each call is timed with
-``block_until_ready``; the median and the spread are reported (key ``results``).
+trial (all targets in the initial views confirmed). For each policy, and for the planners with
+``planner.fidelity = "tracker"`` (rows ``"<policy> (tracker)"``), the jitted decision function
+is compiled once (compile seconds reported separately), then they are called round-robin,
+``--repeats`` times each with fresh keys; each call is timed with ``block_until_ready``; the
+median and the spread are reported (key ``results``).
 
 **Epoch time.** A whole jitted 40-epoch trial of each policy
 (:func:`jaxmtt.experiments.executor.trial_program`: sensing, tracking, consensus, OSPA and the
@@ -46,20 +47,34 @@ from jaxmtt.fleet import fleet_params
 from jaxmtt.planning.policies import POLICY_NAMES, make_policy
 from jaxmtt.sim.closed_loop import trial_key
 
+#: Policies also timed with ``planner.fidelity = "tracker"`` (rows ``"<policy> (tracker)"``).
+TRACKER_POLICIES = ("greedy", "agent-by-agent", "all-at-once", "nbo-agent-by-agent")
 
-def time_policies(scenario, state, params, repeats, options=None):
-    """Compile every policy's decision, then time them round-robin with fresh keys."""
+
+def decision_variants(scenario, tracker: bool = True) -> dict:
+    """Row label -> (scenario, policy): every built-in policy, and the planners with the tracker
+    fidelity (the same decision state; ``docs/planning.md``, "The tracker fidelity")."""
+    out = {name: (scenario, name) for name in POLICY_NAMES}
+    if tracker:
+        pl = dataclasses.replace(scenario.planner, fidelity="tracker")
+        sc_t = dataclasses.replace(scenario, planner=pl)
+        out.update({f"{name} (tracker)": (sc_t, name) for name in TRACKER_POLICIES})
+    return out
+
+
+def time_policies(variants, state, params, repeats, options=None):
+    """Compile every variant's decision, then time them round-robin with fresh keys."""
     calls, compile_s = {}, {}
-    for name in POLICY_NAMES:
-        compiled, compile_s[name] = compile_jitted(
+    for label, (scenario, name) in variants.items():
+        compiled, compile_s[label] = compile_jitted(
             make_policy(name, scenario), jax.random.PRNGKey(0), state, params, options=options
         )
         keys = itertools.count(1)
-        calls[name] = lambda c=compiled, keys=keys: c(jax.random.PRNGKey(next(keys)), state, params)
+        calls[label] = lambda c=compiled, k=keys: c(jax.random.PRNGKey(next(k)), state, params)
     times = time_interleaved(calls, repeats)
     return [
-        {"policy": name, "compile_s": compile_s[name], **stats(times[name], "ms")}
-        for name in POLICY_NAMES
+        {"policy": label, "compile_s": compile_s[label], **stats(times[label], "ms")}
+        for label in variants
     ]
 
 
@@ -116,7 +131,7 @@ def main(argv=None) -> int:
     options = compiler_options(args.quick)
     state, _, _ = decision_state(sc, options=options)
     params = fleet_params(sc)
-    rows = time_policies(sc, state, params, repeats, options)
+    rows = time_policies(decision_variants(sc), state, params, repeats, options)
     print_table(
         ["policy", "compile s", "median ms", "p10 ms", "p90 ms"],
         [[r["policy"], r["compile_s"], r["median_ms"], r["p10_ms"], r["p90_ms"]] for r in rows],
@@ -125,6 +140,9 @@ def main(argv=None) -> int:
     epoch_policies = ("base", "greedy") if args.quick else POLICY_NAMES
     epoch = time_epochs(sc_trial, trial_repeats, options=options, policies=epoch_policies)
     decision_ms = {r["policy"]: r["median_ms"] for r in rows}
+    for name in TRACKER_POLICIES:
+        r = decision_ms[f"{name} (tracker)"] / decision_ms[name]
+        print(f"{name}: tracker fidelity / information fidelity decision time {r:.1f}x")
     print(f"closed loop: {epoch['epochs']} epochs of {epoch['steps_per_epoch']} sensing steps")
     print_table(
         ["policy", "compile s", "trial s", "epoch ms", "p10 ms", "p90 ms", "planning ms",

@@ -229,15 +229,15 @@ def observe_track_fuse(
 ) -> tuple[TrackTable, Int[Array, " n"], Float[Array, "n Gy Gx"] | None]:
     """One scan of the whole fleet: every camera measures, every tracker steps, then consensus.
 
-    The one implementation of "sense, track, fuse" shared by the closed loop (``F, Q`` over a
-    sensing step) and the planner's ``tracker`` fidelity (``F, Q`` over a control period).
+    The closed loop's "sense, track, fuse" (``F, Q`` over a sensing step). The planner's
+    ``tracker`` fidelity imagines it with :mod:`jaxmtt.planning.imagined` instead.
 
     Communication faults (``consensus.p_loss``, ``dropout``, ``max_tracks_per_message``;
     ``docs/consensus.md``) apply when ``time`` is given (the closed loop): the agents out of the
     network at ``time`` have no link, the links that work in each iteration are drawn from
     ``fold_in(key, COMMS_TAG)`` (only when ``p_loss`` is set, so the scan's other draws are
     unchanged), and each message carries at most ``max_tracks_per_message`` tracks. Without
-    ``time`` (the planner's imagined scans) the network is fault-free.
+    ``time`` the network is fault-free.
 
     Args:
         key: Key of this scan's noise (split over agents).

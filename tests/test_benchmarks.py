@@ -66,9 +66,12 @@ def test_bench_q_quick(tmp_path):
     doc = _run("bench_q", tmp_path)
     assert doc["benchmark"] == "bench_q" and doc["quick"] is True
     assert {"device", "jax_version", "config", "results", "q_evals_per_s"} <= set(doc)
-    for name in ("a_vmapped_jit_population", "b_per_candidate_jit_calls", "c_numpy_vectorised"):
+    names = ("a_vmapped_jit_population", "b_per_candidate_jit_calls", "c_numpy_vectorised")
+    for name in (*names, "d_tracker_fidelity_lbp", "e_tracker_fidelity_exact"):
         assert doc["results"][name]["median_s"] > 0
     assert doc["max_rel_diff_numpy_vs_jax"] < 1e-3
+    assert doc["tracker_over_information"] > 0
+    assert doc["results"]["d_tracker_fidelity_lbp"]["compile_s"] > 0
 
 
 def _check_timing(row, unit="ms"):
@@ -89,7 +92,9 @@ def test_bench_decision_json():
     doc = _recorded("bench_decision")
     _check_metadata(doc, "bench_decision", quick=False)
     names = [r["policy"] for r in doc["results"]]
-    assert names == list(POLICY_NAMES)  # every built-in policy, in the registry's order
+    # every built-in policy, in the registry's order, then the planners with the tracker fidelity
+    planners = ("greedy", "agent-by-agent", "all-at-once", "nbo-agent-by-agent")
+    assert names == [*POLICY_NAMES, *(f"{p} (tracker)" for p in planners)]
     for r in doc["results"]:
         assert r["compile_s"] >= 0 and r["median_ms"] > 0 and r["repeats"] >= 1
     ep = doc["epoch"]

@@ -12,6 +12,11 @@
   option renamed or removed breaks it); nothing is run.
 * Every scenario file under ``docs/`` passes ``jaxmtt scenario check --strict`` (in this
   process: no JAX is imported by the check).
+* Every table of ``docs/results.md`` and ``README.md`` copied from a committed report is marked
+  ``<!-- numbers: results/<file>.md -->`` on a line before it, and its numbers are the report's:
+  a row is the report's row verbatim, or its first cell names a policy whose report row holds,
+  cell for cell, the same leading numbers (a page may drop an interval or a column, not change a
+  figure).
 """
 
 from __future__ import annotations
@@ -198,3 +203,72 @@ def test_a_scenario_file_of_the_docs_passes_the_strict_check(path, capsys):
     assert main(["scenario", "check", str(ROOT / path), "--strict"]) == 0, capsys.readouterr().err
     out, err = capsys.readouterr()
     assert "valid" in out and not err, err
+
+
+_NUMBERS = re.compile(r"<!--\s*numbers:\s*(?P<src>\S+)\s*-->")
+_NUM = re.compile(r"-?\d+(?:\.\d+)?")
+
+
+def _cells(line: str) -> list[str]:
+    return [c.strip() for c in line.strip().strip("|").split("|")]
+
+
+def _table_rows(lines: list[str], start: int) -> list[list[str]]:
+    """The body rows of the first Markdown table at or after line ``start``."""
+    i = start
+    while i < len(lines) and not lines[i].startswith("|"):
+        i += 1
+    rows = []
+    for line in lines[i + 2 :]:  # header and separator
+        if not line.startswith("|"):
+            break
+        rows.append(_cells(line))
+    return rows
+
+
+def _marked_tables() -> list[tuple[str, Path, list[list[str]]]]:
+    out = []
+    for page in ("README.md", "docs/results.md"):
+        lines = (ROOT / page).read_text().splitlines()
+        for k, line in enumerate(lines):
+            m = _NUMBERS.search(line)
+            if m:
+                src = (ROOT / page).parent / m.group("src")
+                out.append((f"{page}:{k + 1}", src, _table_rows(lines, k + 1)))
+    return out
+
+
+def _nums(cell: str) -> list[float]:
+    return [float(x) for x in _NUM.findall(cell.replace("\u2212", "-").replace("**", ""))]
+
+
+def _policy(cell: str) -> str:
+    return re.split(r"[\s(]", cell.replace("**", "").replace("`", "").strip())[0]
+
+
+def test_results_tables_quote_their_committed_reports():
+    tables = _marked_tables()
+    assert len(tables) >= 4, [w for w, _, _ in tables]
+    problems = []
+    for where, src, rows in tables:
+        assert src.is_file(), f"{where}: {src} does not exist"
+        report = [_cells(x) for x in src.read_text().splitlines() if x.startswith("|")]
+        verbatim = {tuple(r) for r in report}
+        by_policy: dict[str, list[list[str]]] = {}
+        for r in report:
+            by_policy.setdefault(_policy(r[0]), []).append(r)
+        assert rows, f"{where}: no table after the marker"
+        for row in rows:
+            if tuple(row) in verbatim:
+                continue
+            candidates = by_policy.get(_policy(row[0]), [])
+            want = [_nums(c) for c in row[1:] if _nums(c)]
+
+            def holds(rep, want=want):
+                have = [_nums(c) for c in rep[1:] if _nums(c)]
+                it = iter(have)  # the page's cells in the report's order, some dropped
+                return all(any(h[: len(w)] == w for h in it) for w in want)
+
+            if not any(holds(rep) for rep in candidates):
+                problems.append(f"{where}: row {row!r} is not in {src.name}")
+    assert not problems, "\n".join(problems)

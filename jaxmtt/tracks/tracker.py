@@ -1,7 +1,8 @@
 """One scan of one agent's tracker: predict, gate, JPDA, update, manage, initiate.
 
-This is the single tracker used both by the closed-loop simulation and by the planner's
-``tracker`` fidelity: the planner imagines the future with the same code that tracks the present.
+This is the closed loop's tracker. The planner's ``tracker`` fidelity imagines the scans with its
+own fixed-shape tracker built on the same formulas (:mod:`jaxmtt.planning.imagined`: no births,
+deletions or auction inside the rollout).
 """
 
 from __future__ import annotations
