@@ -14,7 +14,7 @@ Q-value (``docs/planning.md``), on the same samples:
     and false alarms, JPDA by 5 LBP sweeps; ``jaxmtt.planning.imagined``) for the same population
     and samples in one jitted call, with one scan key per sample; its ratio to (a) is
     ``tracker_over_information`` (the median ratio of calls timed round-robin);
-(e) the same with exact JPDA (``planner.rollout_association = "exact"``).
+(e) the same with exact JPDA (``planner.rollout_association = "exact"``; not with ``--quick``).
 
 Every JAX call is timed with ``block_until_ready``; compile time is reported separately; the median
 over repeats is written to ``benchmarks/results/bench_q.json``.
@@ -86,7 +86,8 @@ def main(argv=None) -> int:
     )
 
     tracker = {}
-    for name, assoc in (("d_tracker_fidelity_lbp", "lbp"), ("e_tracker_fidelity_exact", "exact")):
+    variants = [("d_tracker_fidelity_lbp", "lbp"), ("e_tracker_fidelity_exact", "exact")]
+    for name, assoc in variants[:1] if args.quick else variants:  # --quick: LBP only
         pl = dataclasses.replace(sc.planner, fidelity="tracker", rollout_association=assoc)
         sc_t = dataclasses.replace(sc, planner=pl)
         _, scan_keys = draw_samples(jax.random.PRNGKey(0), belief, sc_t)

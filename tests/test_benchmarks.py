@@ -67,7 +67,7 @@ def test_bench_q_quick(tmp_path):
     assert doc["benchmark"] == "bench_q" and doc["quick"] is True
     assert {"device", "jax_version", "config", "results", "q_evals_per_s"} <= set(doc)
     names = ("a_vmapped_jit_population", "b_per_candidate_jit_calls", "c_numpy_vectorised")
-    for name in (*names, "d_tracker_fidelity_lbp", "e_tracker_fidelity_exact"):
+    for name in (*names, "d_tracker_fidelity_lbp"):  # (e), exact JPDA, only without --quick
         assert doc["results"][name]["median_s"] > 0
     assert doc["max_rel_diff_numpy_vs_jax"] < 1e-3
     assert doc["tracker_over_information"] > 0

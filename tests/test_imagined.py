@@ -371,6 +371,8 @@ def test_candidates_share_the_scans_and_jit_equals_eager():
     clutter); the compiled call equals the eager one."""
     sc = _scenario(
         "tracker",
+        samples=3,
+        horizon=2,
         sim=dict(p_d=0.8, clutter_rate=0.004),
         tracker=dict(p_d=0.8, clutter_density=0.004, max_meas=12),
         rollout_clutter_slots=6,

@@ -41,10 +41,12 @@ from jaxmtt.utils.linalg import (
     Sym4,
     axis_sum,
     full2,
+    gain_step,
     inv_sym4,
     matvec_sym4,
     mul2,
     sym4_from_dense,
+    sym4_sub,
     sym_part2,
     trace_inv_sym4,
     transpose2,
@@ -454,19 +456,9 @@ def _woodbury_update(cov: Sym4, mean, J: Sym2, yx, yy):
     new_pp = sym_part2(mul2(G_p, Cp))
     new_pv = mul2(G_p, cov.pv)
     new_vv = sym_part2(mul2(G_v, cov.pv))
-    cov = Sym4(
-        Sym2(cov.pp.a - new_pp.a, cov.pp.b - new_pp.b, cov.pp.d - new_pp.d),
-        Mat2(*(a - b for a, b in zip(cov.pv, new_pv, strict=True))),
-        Sym2(cov.vv.a - new_vv.a, cov.vv.b - new_vv.b, cov.vv.d - new_vv.d),
-    )
+    cov = sym4_sub(cov, new_pp, new_pv, new_vv)
     rx, ry = yx - mean[0], yy - mean[1]
-    mean = (
-        mean[0] + G_p.a * rx + G_p.b * ry,
-        mean[1] + G_p.c * rx + G_p.d * ry,
-        mean[2] + G_v.a * rx + G_v.b * ry,
-        mean[3] + G_v.c * rx + G_v.d * ry,
-    )
-    return cov, mean
+    return cov, gain_step(mean, G_p, G_v, rx, ry)
 
 
 def _visible_samples(trajs, occ, P: int) -> Array:

@@ -50,11 +50,12 @@ import jax.numpy as jnp
 from jaxmtt.filters import jpda
 from jaxmtt.sensors.camera import CROSS_RANGE_RATIO, RANGE_NOISE, bearing_entries, fov_entries
 from jaxmtt.utils.linalg import (
-    Mat2,
     Sym2,
     Sym4,
     full2,
+    gain_step,
     mul2,
+    sym4_sub,
     sym_part2,
     transpose2,
 )
@@ -347,18 +348,7 @@ def jpda_update_entries(cov: Sym4, mean, R: Sym2, zx, zy, beta0, beta) -> tuple[
     new_pp = sym_part2(mul2(PD, Pp))
     new_pv = mul2(PD, Pv)
     new_vv = sym_part2(mul2(mul2(transpose2(Pv), full2(D)), Pv))
-    cov = Sym4(
-        Sym2(pp.a - new_pp.a, pp.b - new_pp.b, pp.d - new_pp.d),
-        Mat2(*(a - b for a, b in zip(Pv, new_pv, strict=True))),
-        Sym2(cov.vv.a - new_vv.a, cov.vv.b - new_vv.b, cov.vv.d - new_vv.d),
-    )
-    mean = (
-        mean[0] + Kp.a * bx + Kp.b * by,
-        mean[1] + Kp.c * bx + Kp.d * by,
-        mean[2] + Kv.a * bx + Kv.b * by,
-        mean[3] + Kv.c * bx + Kv.d * by,
-    )
-    return cov, mean
+    return sym4_sub(cov, new_pp, new_pv, new_vv), gain_step(mean, Kp, Kv, bx, by)
 
 
 def imagined_update(

@@ -188,6 +188,29 @@ def sym_part2(x: Mat2) -> Sym2:
     return Sym2(x.a, 0.5 * (x.b + x.c), x.d)
 
 
+def sym4_sub(m: Sym4, pp: Sym2, pv: Mat2, vv: Sym2) -> Sym4:
+    """``m - [[pp, pv], [pv^T, vv]]`` entry by entry (a covariance update's subtraction)."""
+    return Sym4(
+        Sym2(m.pp.a - pp.a, m.pp.b - pp.b, m.pp.d - pp.d),
+        Mat2(*(a - b for a, b in zip(m.pv, pv, strict=True))),
+        Sym2(m.vv.a - vv.a, m.vv.b - vv.b, m.vv.d - vv.d),
+    )
+
+
+def gain_step(mean, gp: Mat2, gv: Mat2, rx: Array, ry: Array) -> tuple[Array, Array, Array, Array]:
+    """``mean + [gp; gv] (rx, ry)``: a 4-vector plus a 4 x 2 gain times a 2-vector.
+
+    ``gp`` holds the gain's position rows, ``gv`` its velocity rows; ``(rx, ry)`` is an
+    innovation.
+    """
+    return (
+        mean[0] + gp.a * rx + gp.b * ry,
+        mean[1] + gp.c * rx + gp.d * ry,
+        mean[2] + gv.a * rx + gv.b * ry,
+        mean[3] + gv.c * rx + gv.d * ry,
+    )
+
+
 def inv_sym4(m: Sym4) -> Sym4:
     """Inverse of an SPD 4x4 matrix by blocks: ``S = A - B D^-1 B^T`` (Schur complement).
 
