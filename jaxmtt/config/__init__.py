@@ -80,7 +80,6 @@ from jaxmtt.config.sections import (
     DROPOUTS_MAX,
     SEARCH_HASH_NEUTRAL,
     TIME_MAX,
-    TRACKER_FIDELITY_REFUSAL,
     AgentConfig,
     ConsensusConfig,
     PlannerConfig,
@@ -88,7 +87,6 @@ from jaxmtt.config.sections import (
     SensorConfig,
     SimConfig,
     TrackerConfig,
-    check_fidelity_usable,
 )
 from jaxmtt.config.toml_io import (
     load_scenario,
@@ -152,7 +150,6 @@ __all__ = [
     "STEPS_MAX",
     "TABLES",
     "TIME_MAX",
-    "TRACKER_FIDELITY_REFUSAL",
     "AgentConfig",
     "ConfigError",
     "ConsensusConfig",
@@ -177,7 +174,6 @@ __all__ = [
     "check_choice",
     "check_covariance",
     "check_field",
-    "check_fidelity_usable",
     "check_interval",
     "check_number",
     "check_point",

@@ -57,7 +57,6 @@ __all__ = [
     "COMMS_FAULT_DEFAULTS",
     "DROPOUTS_MAX",
     "TIME_MAX",
-    "TRACKER_FIDELITY_REFUSAL",
     "AgentConfig",
     "ConsensusConfig",
     "PlannerConfig",
@@ -66,7 +65,6 @@ __all__ = [
     "SensorConfig",
     "SimConfig",
     "TrackerConfig",
-    "check_fidelity_usable",
 ]
 
 _POSITIVE = {"lo": 0.0, "lo_open": True}
@@ -807,24 +805,3 @@ class PlannerConfig:
                     f"{k} is above {EXACT_JPDA_MAX} (allowed: 'lbp', or belief_tracks <= "
                     f"{EXACT_JPDA_MAX})",
                 )
-
-
-#: Why ``planner.fidelity = "tracker"`` would be refused for planning (None: it is usable).
-#: Until the imagined tracker (:mod:`jaxmtt.planning.imagined`) replaced the closed loop's
-#: tracker inside the rollout, its Q-value could deadlock in XLA's CPU runtime and took 13 s per
-#: population (``docs/planning.md``, "The tracker fidelity"); kept for a future refusal.
-TRACKER_FIDELITY_REFUSAL: str | None = None
-
-
-def check_fidelity_usable(planner: PlannerConfig) -> None:
-    """Refuse a planner fidelity that cannot be used for planning (none today: the constant).
-
-    Called where a scenario enters a run (the scenario file loader, ``make_policy``), before
-    anything is compiled; the Q-value kernels themselves stay callable for tests and research.
-
-    Raises:
-        ConfigError: ``planner.fidelity`` is ``"tracker"`` while
-            :data:`TRACKER_FIDELITY_REFUSAL` is set (the message says why).
-    """
-    if planner.fidelity == "tracker" and TRACKER_FIDELITY_REFUSAL is not None:
-        raise ConfigError("planner", "fidelity", f' = "tracker" {TRACKER_FIDELITY_REFUSAL}')

@@ -49,7 +49,6 @@ from jaxmtt.config.sections import (
     SensorConfig,
     SimConfig,
     TrackerConfig,
-    check_fidelity_usable,
 )
 
 __all__ = [
@@ -563,11 +562,6 @@ def scenario_from_dict(
         vals, node, _ = _merge(key, data.get(key), base_d.get(key), base_note, {})
         root.children[key] = node
         sections[key] = _build(ctx, node, cls, vals)
-    try:
-        check_fidelity_usable(sections["planner"])
-    except ConfigError as exc:
-        keypath, note = root.children["planner"].locate(exc.path)
-        raise ctx.error(f"{keypath}{note}{exc.detail}") from None
 
     kw: dict[str, Any] = {"name": top["name"]}
     if "target_sigma_a" in top:

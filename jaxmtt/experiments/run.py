@@ -504,7 +504,6 @@ def run_experiment(
     Returns:
         The summary document (also written to ``out/summary.json``).
     """
-    from jaxmtt.config import check_fidelity_usable
     from jaxmtt.experiments.executor import BACKENDS, Chunk, check_batch, execute
     from jaxmtt.experiments.results import read_timings
     from jaxmtt.sim.closed_loop import cpu_emitters
@@ -513,8 +512,6 @@ def run_experiment(
     twice = duplicate_policy(policies)
     if twice is not None:
         raise ValueError(f"policies {list(policies)}: {twice}")
-    if any(p != "base" for p in policies):
-        check_fidelity_usable(scenario.planner)
     if backend not in BACKENDS:
         raise ValueError(f"--backend {backend!r}: choose one of {list(BACKENDS)}")
     check_batch(batch)

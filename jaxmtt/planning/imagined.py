@@ -325,12 +325,28 @@ def jpda_update_entries(cov: Sym4, mean, R: Sym2, zx, zy, beta0, beta) -> tuple[
     ``cov``, ``mean``, ``R``: ``[n, T, B]``; ``zx``, ``zy``: ``[n, M, B]``; ``beta0 [n, T, B]``,
     ``beta [n, T, M, B]``.
     """
+    S, _, r = _innovation_cov(cov, R)
+    nx, ny = _innovations(zx, zy, mean)
+    return _pda_update(cov, mean, S, r, nx, ny, beta0, beta)
+
+
+def _innovation_cov(cov: Sym4, R: Sym2) -> tuple[Sym2, Array, Array]:
+    """``S = P_pp + R`` of every track, its determinant and ``1 / det``."""
     pp = cov.pp
     S = Sym2(pp.a + R.a, pp.b + R.b, pp.d + R.d)
-    r = 1.0 / (S.a * S.d - S.b * S.b)
+    det = S.a * S.d - S.b * S.b
+    return S, det, 1.0 / det
+
+
+def _innovations(zx, zy, mean) -> tuple[Array, Array]:
+    """``z_j - x_t`` of every pair ``[n, T, M, B]`` (``zx [n, M, B]``, ``mean [n, T, B]``)."""
+    return zx[:, None] - mean[0][:, :, None], zy[:, None] - mean[1][:, :, None]
+
+
+def _pda_update(cov: Sym4, mean, S: Sym2, r, nx, ny, beta0, beta) -> tuple[Sym4, tuple]:
+    """:func:`jpda_update_entries` on the tracks' ``S``, ``1 / det S`` and pair innovations."""
+    pp = cov.pp
     Si = Sym2(S.d * r, -S.b * r, S.a * r)
-    nx = zx[:, None] - mean[0][:, :, None]  # [n, T, M, B]
-    ny = zy[:, None] - mean[1][:, :, None]
     bx = jnp.sum(beta * nx, axis=2)
     by = jnp.sum(beta * ny, axis=2)
     cx, cy = nx - bx[:, :, None], ny - by[:, :, None]
@@ -372,11 +388,8 @@ def imagined_update(
     """
     zx, zy, zvalid, R = scan
     pp = cov.pp
-    S = Sym2(pp.a + R.a, pp.b + R.b, pp.d + R.d)
-    det = S.a * S.d - S.b * S.b
-    r = 1.0 / det
-    nx = zx[:, None] - mean[0][:, :, None]  # [n, T, M, B]
-    ny = zy[:, None] - mean[1][:, :, None]
+    S, det, r = _innovation_cov(cov, R)
+    nx, ny = _innovations(zx, zy, mean)  # [n, T, M, B]
     ia, ib, idd = (e[:, :, None] * r[:, :, None] for e in (S.d, S.b, S.a))
     d2 = ia * nx * nx - 2.0 * ib * nx * ny + idd * ny * ny
     threshold = jpda.gate_threshold(model.p_g)
@@ -406,5 +419,5 @@ def imagined_update(
         c = jnp.exp(jnp.minimum(log_c, _MAX_LOG_RATIO))
         ratio = jnp.where(gated, c[:, :, None] * jnp.exp(-0.5 * d2), 0.0)
         beta0, beta = associate_lbp(ratio, model.iterations)
-    cov, mean = jpda_update_entries(cov, mean, R, zx, zy, beta0, beta)
+    cov, mean = _pda_update(cov, mean, S, r, nx, ny, beta0, beta)
     return TrackUpdate(cov, mean, beta0, jnp.sum(gated, axis=2))

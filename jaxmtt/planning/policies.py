@@ -556,15 +556,10 @@ def make_policy(name: str, scenario: Scenario) -> Policy:
     function or factory (:func:`resolve_policy`); results carry the name as given.
 
     Raises:
-        ValueError: For an unknown name (the message lists the known ones), an import path that
-            does not resolve, or a planner setting that cannot be used yet
-            (:func:`jaxmtt.config.check_fidelity_usable`).
+        ValueError: For an unknown name (the message lists the known ones), or an import path
+            that does not resolve.
     """
-    from jaxmtt.config import check_fidelity_usable
-
     fn = resolve_policy(name)
     if name in _POLICIES:
-        if name != "base":
-            check_fidelity_usable(scenario.planner)
         return fn(scenario)
     return fn if _is_decision_function(fn) else fn(scenario)

@@ -140,22 +140,6 @@ def axis_sum(x: Array, axis: int) -> Array:
     return out
 
 
-def exclusive_sum(x: Array, axis: int) -> Array:
-    """``sum_{k != i} x_k`` for every ``i`` along ``axis``, from prefix and suffix sums.
-
-    Adds only (no ``total - x_i``), so a dominant term does not wipe out the others in float32.
-    Two cumulative sums (XLA fuses them with their producers; slices of a middle axis made XLA
-    recompute the producers in every slice, 4x slower in the tracker fidelity's LBP).
-    """
-    incl = jax.lax.cumsum(x, axis=axis)
-    rev = jax.lax.cumsum(x, axis=axis, reverse=True)
-    n = x.shape[axis]
-    zero = jnp.zeros_like(jax.lax.slice_in_dim(x, 0, 1, axis=axis))
-    before = jnp.concatenate([zero, jax.lax.slice_in_dim(incl, 0, n - 1, axis=axis)], axis=axis)
-    after = jnp.concatenate([jax.lax.slice_in_dim(rev, 1, n, axis=axis), zero], axis=axis)
-    return before + after
-
-
 def inv_sym2(m: Sym2) -> Sym2:
     """Closed-form inverse of a symmetric 2x2 matrix (entry-wise :func:`inv2x2`)."""
     det = m.a * m.d - m.b * m.b
