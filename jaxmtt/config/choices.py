@@ -21,6 +21,7 @@ __all__ = [
     "FOREST_COUNTS",
     "LBP_MEAS_MAX",
     "MEAS_OVERFLOW",
+    "OPTIMIZERS",
     "REWARDS",
     "REWARD_EVERY",
     "ROLLOUT_ALPHA",
@@ -55,6 +56,9 @@ REWARDS = ("info_trace", "pos_cov_trace")
 FIDELITIES = ("information", "tracker")
 #: ``planner.strategy``: the Differential Evolution mutation.
 DE_STRATEGIES = ("rand1bin", "best1bin")
+#: ``planner.optimizer``: Differential Evolution, projected gradient ascent on the soft Q-value
+#: (``jaxmtt.planning.optimize``), or DE followed by gradient steps from its best.
+OPTIMIZERS = ("de", "gradient", "de+gradient")
 #: ``planner.base_policy_sign``: toward the chosen track, or the paper's printed sign.
 BASE_POLICY_SIGNS = ("toward", "paper")
 #: ``planner.search``: the base policy with no track within ``d0`` (``"map"``: toward the most

@@ -40,6 +40,13 @@ HASH_NEUTRAL_DEFAULTS = {
         "rollout_association": "lbp",
         "rollout_lbp_iterations": 5,
         "rollout_clutter_slots": 4,
+        "optimizer": "de",
+        "gradient_steps": 10,
+        "gradient_starts": 4,
+        "gradient_lr": 0.1,
+        "soft_edge": 2.0,
+        "soft_edge_final": 0.25,
+        "soft_choice": 0.2,
     },
     "search": SEARCH_HASH_NEUTRAL,
 }

@@ -38,6 +38,7 @@ from jaxmtt.config.choices import (
     FIDELITIES,
     LBP_MEAS_MAX,
     MEAS_OVERFLOW,
+    OPTIMIZERS,
     REWARD_EVERY,
     REWARDS,
     ROLLOUT_ALPHA,
@@ -777,8 +778,67 @@ class PlannerConfig:
         hi=AGENTS_MAX,
     )
 
+    optimizer: str = setting(
+        "de",
+        doc='How the rollout planners search their actions: ``"de"`` (Differential Evolution on '
+        'the Q-value, the paper), ``"gradient"`` (projected Adam ascent on the soft Q-value from '
+        "``gradient_starts`` starts, every iterate scored with the Q-value) or "
+        '``"de+gradient"`` (DE, then gradient steps from its best too); ``docs/planning.md``, '
+        '"The gradient optimiser".',
+        choices=OPTIMIZERS,
+    )
+    gradient_steps: int = setting(
+        10, doc="Gradient optimiser: ascent steps per start.", lo=1, hi=10_000
+    )
+    gradient_starts: int = setting(
+        4,
+        doc="Gradient optimiser: starts per optimisation: the DE's seeds (the base action; "
+        "NBO: the base plan's flown and constant velocities), the action flown last (MCR), DE's "
+        "best (``de+gradient``), and uniform draws in the box for the rest (at least the fixed "
+        "ones).",
+        lo=1,
+        hi=1024,
+    )
+    gradient_lr: float = setting(
+        0.1,
+        doc="Gradient optimiser: Adam's step size as a fraction of each agent's ``v_max``.",
+        lo=0.0,
+        lo_open=True,
+        hi=2.0,
+    )
+    soft_edge: float = setting(
+        2.0,
+        doc="Gradient optimiser: width (m) of the soft Q-value's logistic FoV and ``d0`` edges "
+        "at the first step, annealed geometrically to ``soft_edge_final`` at the last.",
+        lo=0.0,
+        lo_open=True,
+        hi=LENGTH_MAX,
+    )
+    soft_edge_final: float = setting(
+        0.25,
+        doc="Gradient optimiser: the edge width (m) at the last step (at most ``soft_edge``).",
+        lo=0.0,
+        lo_open=True,
+        hi=LENGTH_MAX,
+    )
+    soft_choice: float = setting(
+        0.2,
+        doc="Gradient optimiser: temperature of the soft base policy's choice (a softmax of "
+        "``-log tr(Omega)``) at the first step, annealed with the edge.",
+        lo=0.0,
+        lo_open=True,
+        hi=100.0,
+    )
+
     def _check(self) -> None:
         o = "planner"
+        if self.soft_edge_final > self.soft_edge:
+            raise ConfigError(
+                o,
+                "soft_edge_final",
+                f" = {self.soft_edge_final} is above soft_edge = {self.soft_edge}: allowed "
+                f"(0, soft_edge]",
+            )
         if self.population * self.samples > ROLLOUTS_MAX:
             raise ConfigError(
                 o,

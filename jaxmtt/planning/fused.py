@@ -33,6 +33,7 @@ from jaxmtt.planning.rollout_model import (
     search_reward,
     search_window,
 )
+from jaxmtt.planning.soft import Soft, choice_weights, safe_log, soft_square, soft_within
 from jaxmtt.search.map import look_cells
 from jaxmtt.sensors.camera import fov_entries, noise_inv_entries
 from jaxmtt.utils.linalg import (
@@ -99,6 +100,7 @@ def plan_values_fused(
     planned: Bool[Array, "Np n"] | None,
     scenario: Scenario,
     scan_keys: Array | None = None,
+    soft: Soft | None = None,
 ) -> Float[Array, " P"]:
     """Values of a population of plans, element-wise layout (both fidelities).
 
@@ -122,18 +124,22 @@ def plan_values_fused(
     ``planner.fidelity = "tracker"``: the same two paths with every agent's imagined scans
     associated by JPDA (:mod:`jaxmtt.planning.imagined`); ``scan_keys`` (one per trajectory)
     draw the scans, shared by every candidate.
+
+    ``soft`` (:class:`jaxmtt.planning.soft.Soft`): the smooth Q-value of the gradient optimiser
+    (soft FoV, soft base-policy choice, :mod:`jaxmtt.planning.soft`), always of the
+    ``information`` fidelity (the tracker fidelity's surrogate); None: the hard Q-value.
     """
     cs, pl = scenario.consensus, scenario.planner
     inputs = inputs._replace(params=rollout_params(inputs.params, scenario))
     acts = (plans, planned)
-    tracker = pl.fidelity == "tracker"
+    tracker = pl.fidelity == "tracker" and soft is None
     if tracker and scan_keys is None:
         raise ValueError("the tracker fidelity needs scan_keys (one key per trajectory)")
     keys = scan_keys if tracker else None
     if pl.rollout_fusion == "central":  # the information fidelity only (checked)
-        return _q_shared(trajs, inputs, acts, scenario, weight=1.0)
+        return _q_shared(trajs, inputs, acts, scenario, weight=1.0, soft=soft)
     if cs.iterations == 0:
-        return _q_per_agent(trajs, inputs, acts, scenario, scan_keys=keys)
+        return _q_per_agent(trajs, inputs, acts, scenario, scan_keys=keys, soft=soft)
     tau = scenario.sim.period
     pos = inputs.agent_pos
     d = pos[:, None, :] - pos[None, :, :]
@@ -143,8 +149,8 @@ def plan_values_fused(
     n = plans.shape[2]
     return jax.lax.cond(
         complete,
-        lambda: _q_shared(trajs, inputs, acts, scenario, weight=1.0 / n, scan_keys=keys),
-        lambda: _q_per_agent(trajs, inputs, acts, scenario, scan_keys=keys),
+        lambda: _q_shared(trajs, inputs, acts, scenario, weight=1.0 / n, scan_keys=keys, soft=soft),
+        lambda: _q_per_agent(trajs, inputs, acts, scenario, scan_keys=keys, soft=soft),
     )
 
 
@@ -162,17 +168,20 @@ def _setup(trajs, inputs, acts, scenario):
     return px, py, (ux, uy, planned), ys
 
 
-def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl, cells=None):
+def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl, cells=None, soft=None):
     """Base policy of every agent on track positions/information traces ``[n or 1, T, B]``.
 
     The rule is :mod:`jaxmtt.planning.base_policy`'s (:func:`choose_track` over the track axis,
     :func:`choose_cell` over the window's cells ``cells = (cx [C, 1], cy [C, 1], detectable
     [C, B])`` for ``planner.search = "map"``, :func:`base_velocity_entries`); here only the
-    layout: the chosen track's (cell's) offset picked by a one-hot sum.
+    layout: the chosen track's (cell's) offset picked by a one-hot sum. ``soft``
+    (:class:`jaxmtt.planning.soft.Soft`): the soft choice of :func:`_soft_base_action`.
     """
     d0 = params.d0[:, None, None]
     dx, dy = mx - px[:, None, :], my - py[:, None, :]
     dist = jnp.sqrt(dx * dx + dy * dy)
+    if soft is not None:
+        return _soft_base_action(dx, dy, dist, tr_om, valid, params, tau, pl, cells, px, py, soft)
     if pl.search != "map":
         pick, has = choose_track(dist, tr_om, valid, d0, pl.search, axis=1)  # [n, B]
         sdx, sdy = _pick(dx, pick), _pick(dy, pick)
@@ -187,6 +196,55 @@ def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl, cells=None):
         has = has_near | has_cell | has_any
     sd = jnp.sqrt(sdx * sdx + sdy * sdy)
     return base_velocity_entries(sdx, sdy, sd, has, params.v0[:, None], tau, pl.base_policy_sign)
+
+
+def _soft_base_action(dx, dy, dist, tr_om, valid, params, tau, pl, cells, px, py, soft):
+    """The soft base policy (:mod:`jaxmtt.planning.soft`): a weighted mean of base velocities.
+
+    The tracks within ``d0`` are weighted by ``soft_within(dist, d0)`` and chosen by a softmax
+    of ``-log tr(Omega)``; ``none_near = prod_k (1 - near_k)`` is the soft "no track within
+    ``d0``", under which ``search = "uncertain"`` takes every valid track, ``"none"`` hovers and
+    ``"map"`` flies the softmax of the cells' ``log`` score (or, with no mass, as
+    ``"uncertain"``). ``edge, choice -> 0``: :func:`_base_action`'s hard rule.
+    """
+    v0 = params.v0[:, None, None]
+    ok = valid.astype(dist.dtype)  # [1, T, 1]
+    near = ok * soft_within(dist, params.d0[:, None, None], soft.edge)  # [n, T, B]
+    none_near = jnp.prod(1.0 - near, axis=1)  # [n, B]
+    sign = pl.base_policy_sign
+    vx, vy = base_velocity_entries(dx, dy, dist, valid, v0, tau, sign)  # toward each track
+    score = -safe_log(tr_om)
+
+    def toward(weights):
+        return jnp.sum(weights * vx, axis=1), jnp.sum(weights * vy, axis=1)
+
+    near_x, near_y = toward(choice_weights(score, near, soft.choice, axis=1))
+    if pl.search == "none":
+        keep = 1.0 - none_near
+        return keep * near_x, keep * near_y
+    any_x, any_y = toward(choice_weights(score, jnp.broadcast_to(ok, near.shape), soft.choice, 1))
+    if pl.search == "map":
+        cx, cy, det = cells
+        has_cell = jnp.max(det, axis=0) > 0  # [B]
+        out_x, out_y = [], []
+        for i in range(px.shape[0]):  # one agent at a time on [C, B] (see _cell_offsets)
+            cdx, cdy = cx - px[i][None], cy - py[i][None]
+            cd = jnp.sqrt(cdx * cdx + cdy * cdy)
+            w = choice_weights(
+                safe_log(det / (1.0 + cd / (params.v0[i] * tau))),
+                (det > 0).astype(det.dtype),
+                soft.choice,
+                axis=0,
+            )
+            ux, uy = base_velocity_entries(cdx, cdy, cd, det > 0, params.v0[i], tau, sign)
+            out_x.append(jnp.sum(w * ux, axis=0))
+            out_y.append(jnp.sum(w * uy, axis=0))
+        any_x = jnp.where(has_cell, jnp.stack(out_x), any_x)
+        any_y = jnp.where(has_cell, jnp.stack(out_y), any_y)
+    return (
+        (1.0 - none_near) * near_x + none_near * any_x,
+        (1.0 - none_near) * near_y + none_near * any_y,
+    )
 
 
 def _cell_offsets(cells, px, py, v0, tau):
@@ -237,16 +295,19 @@ def _move(px, py, ax, ay, v_max, tau):
     return px + tau * ax * scale, py + tau * ay * scale
 
 
-def _obs_info(yx, yy, px, py, vis, cams):
+def _obs_info(yx, yy, px, py, vis, cams, soft=None):
     """Information ``J = H^T R^-1 H`` (entries ``[n, T, B]``) of every agent's sighting.
 
     ``vis``: the sampled target is valid and not occluded ``[T, B]``. The FoV test and ``R^-1``
     are :mod:`jaxmtt.sensors.camera`'s (:func:`fov_entries`, :func:`noise_inv_entries`,
-    ``"bearing"`` form).
+    ``"bearing"`` form). ``soft``: the sighting weighted by the soft FoV (:func:`soft_square`).
     """
     dx, dy = yx[None] - px[:, None, :], yy[None] - py[:, None, :]
-    seen = vis[None] & fov_entries(dx, dy, cams.fov[:, None, None])
     alpha, r0 = cams.alpha[:, None, None], cams.r0[:, None, None]
+    if soft is not None:
+        w = soft_square(dx, dy, 0.5 * cams.fov[:, None, None], soft.edge)
+        return Sym2(*noise_inv_entries(dx, dy, alpha, r0, seen=vis[None], weight=w))
+    seen = vis[None] & fov_entries(dx, dy, cams.fov[:, None, None])
     return Sym2(*noise_inv_entries(dx, dy, alpha, r0, seen=seen))
 
 
@@ -263,7 +324,7 @@ def _imagined_scans(scan_keys, trajs, n: int, P: int, dtype, scenario, occ):
     return model, draws, visible_fn
 
 
-def _q_shared(trajs, inputs, acts, scenario, *, weight: float, scan_keys=None):
+def _q_shared(trajs, inputs, acts, scenario, *, weight: float, scan_keys=None, soft=None):
     """One belief per track (complete graph or central fusion, see :func:`q_values_fused`).
 
     ``weight`` multiplies every agent's sighting information: ``1/n`` for the consensus average,
@@ -318,7 +379,7 @@ def _q_shared(trajs, inputs, acts, scenario, *, weight: float, scan_keys=None):
         px, py, _, mean, tr_om, _, smass = carry
         cells = None if wcols is None else (wcols[0], wcols[1], smass * wcols[2])
         return _base_action(
-            mean[0][None], mean[1][None], tr_om[None], px, py, valid, params, tau, pl, cells
+            mean[0][None], mean[1][None], tr_om[None], px, py, valid, params, tau, pl, cells, soft
         )
 
     def advance(carry, aux, yx, yy, vk, ax, ay, draw=None):
@@ -334,7 +395,7 @@ def _q_shared(trajs, inputs, acts, scenario, *, weight: float, scan_keys=None):
         if tracker:
             cov, mean, tr_om = tracker_update(cov, mean, yx, yy, vk, px, py, draw)
         else:
-            J = _weighted_obs_info(yx, yy, px, py, vk, cams, weight)
+            J = _weighted_obs_info(yx, yy, px, py, vk, cams, weight, soft)
             tr_om = trace_inv_sym4(cov) + J.a + J.d
             cov, mean = _woodbury_update(cov, mean, J, yx, yy)
         if pl.reward == "info_trace":
@@ -352,7 +413,7 @@ def _q_shared(trajs, inputs, acts, scenario, *, weight: float, scan_keys=None):
     fns = (prepare, base_of, advance)
     carry = _horizon(carry, ys, vis, plan, m, fns, draws if tracker else None)
     px, py, cov, _, _, total, _ = carry
-    total = total - _terminal(ys[-1], vis[-1], cov.pp.a + cov.pp.d, px, py, params, pl)
+    total = total - _terminal(ys[-1], vis[-1], cov.pp.a + cov.pp.d, px, py, params, pl, soft)
     return jnp.mean(total.reshape(P, S), axis=1)
 
 
@@ -427,12 +488,23 @@ def _horizon(carry, ys, vis, plan, m: int, fns, extra=None):
     return jax.lax.scan(held, (carry, hold), (xs, start), unroll=_UNROLL)[0][0]
 
 
-def _terminal(y, vis, pos_trace, px, py, params, pl):
-    """``planner.terminal`` at the end of the horizon, ``[B]`` (``y [T, 2, B]``)."""
+def _terminal(y, vis, pos_trace, px, py, params, pl, soft=None):
+    """``planner.terminal`` at the end of the horizon, ``[B]`` (``y [T, 2, B]``).
+
+    ``soft``: the MWTP's "not in any FoV" as the soft ``prod_i (1 - soft_square_i)``.
+    """
     if pl.terminal == "none":
         return 0.0
+    half = 0.5 * params.cams.fov
+    unseen = None
+    if soft is not None:
+        unseen = jnp.ones(y[:, 0].shape, y.dtype)
+        for i in range(px.shape[0]):
+            unseen = unseen * (
+                1.0 - soft_square(y[:, 0] - px[i], y[:, 1] - py[i], half[i], soft.edge)
+            )
     return mwtp_penalty(
-        y[:, 0], y[:, 1], vis, pos_trace, px, py, 0.5 * params.cams.fov, pl.mwtp_gamma
+        y[:, 0], y[:, 1], vis, pos_trace, px, py, half, pl.mwtp_gamma, unseen=unseen
     )
 
 
@@ -468,21 +540,25 @@ def _visible_samples(trajs, occ, P: int) -> Array:
     return jnp.tile(_visible(occ, yx, yy), (1, 1, P))
 
 
-def _weighted_obs_info(yx, yy, px, py, vis, cams, weight: float) -> Sym2:
+def _weighted_obs_info(yx, yy, px, py, vis, cams, weight: float, soft=None) -> Sym2:
     """Weighted sum of the agents' sighting information ``w sum_i H^T R_i^-1 H`` ``[T, B]``.
 
     ``w = 1/n`` is the fleet average (consensus on a complete graph), ``w = 1`` central fusion.
 
     ``R^-1``'s entries are :func:`jaxmtt.sensors.camera.noise_inv_entries`' (``"difference"``
     form: ``ib + c^2 (ia - ib)``, ``cs (ia - ib)``, ``ia - c^2 (ia - ib)``, ``ia`` weighted).
+    ``soft``: each sighting weighted by the soft FoV (:func:`soft_square`) instead.
     """
     n = px.shape[0]
     acc = None
     for i in range(n):
         dx, dy = yx - px[i], yy - py[i]
-        seen = vis & fov_entries(dx, dy, cams.fov[i])
         alpha, r0 = cams.alpha[i], cams.r0[i]
-        e = noise_inv_entries(dx, dy, alpha, r0, seen=seen, weight=weight, form="difference")
+        if soft is None:
+            seen, w = vis & fov_entries(dx, dy, cams.fov[i]), weight
+        else:
+            seen, w = vis, weight * soft_square(dx, dy, 0.5 * cams.fov[i], soft.edge)
+        e = noise_inv_entries(dx, dy, alpha, r0, seen=seen, weight=w, form="difference")
         acc = e if acc is None else tuple(a + b for a, b in zip(acc, e, strict=True))
     return Sym2(*acc)
 
@@ -493,6 +569,7 @@ def _q_per_agent(
     acts,
     scenario: Scenario,
     scan_keys: Array | None = None,
+    soft: Soft | None = None,
 ):
     """One belief per agent, mixed by ``W^L`` (any graph).
 
@@ -546,7 +623,7 @@ def _q_per_agent(
         omega = inv_sym4(cov)
         q = matvec_sym4(omega, mean)
         # observe the sampled targets
-        J = _obs_info(yx, yy, px, py, vk, params.cams)
+        J = _obs_info(yx, yy, px, py, vk, params.cams, soft)
         zx, zy = yx[None], yy[None]
         omega = omega._replace(pp=Sym2(omega.pp.a + J.a, omega.pp.b + J.b, omega.pp.d + J.d))
         q = (q[0] + J.a * zx + J.b * zy, q[1] + J.b * zx + J.d * zy, q[2], q[3])
@@ -590,7 +667,7 @@ def _q_per_agent(
         smass = carry[5]
         cells = None if wcols is None else (wcols[0], wcols[1], smass * wcols[2])
         return _base_action(
-            mean[0], mean[1], tr_om, carry[0], carry[1], valid, params, tau, pl, cells
+            mean[0], mean[1], tr_om, carry[0], carry[1], valid, params, tau, pl, cells, soft
         )
 
     def advance(carry, aux, yx, yy, vk, ax, ay, draw=None):
@@ -614,7 +691,7 @@ def _q_per_agent(
     px, py, omega, q, total, _ = carry
     cov, _, _, r = mix_reward(px, py, omega, q)
     pos_trace = axis_sum(cov.pp.a + cov.pp.d, 0) / n  # fleet mean [T, B]
-    total = total + r - _terminal(ys[-1], vis[-1], pos_trace, px, py, params, pl)
+    total = total + r - _terminal(ys[-1], vis[-1], pos_trace, px, py, params, pl, soft)
     return jnp.mean(total.reshape(P, S), axis=1)
 
 

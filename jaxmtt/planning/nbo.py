@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxmtt.planning import de
+from jaxmtt.planning import de, optimize
 from jaxmtt.planning.belief import Belief, PlanInputs, rollout_steps, step_model
 from jaxmtt.planning.qvalue import RewardFn, plan_values_from_samples, rollout_plan_reference
 
@@ -45,6 +45,7 @@ if TYPE_CHECKING:
     from jaxtyping import Array, Bool, Float
 
     from jaxmtt.config import Scenario
+    from jaxmtt.planning.soft import Soft
     from jaxmtt.search.map import PlanWindow
 
 
@@ -81,6 +82,7 @@ def plan_values(
     impl: str = "fused",
     reward: RewardFn | None = None,
     scan_key: jax.Array | None = None,
+    soft: Soft | None = None,
 ) -> Float[Array, " P"]:
     """The NBO objective of a population of joint plans: one call for the whole population.
 
@@ -94,6 +96,8 @@ def plan_values(
         reward: A custom reward of one imagined step (:data:`jaxmtt.planning.qvalue.RewardFn`).
         scan_key: The ``tracker`` fidelity's key of the imagined scans along the nominal
             trajectory (shared by every plan); None: a fixed key.
+        soft: The smooth objective's edges (the gradient optimiser's,
+            :class:`jaxmtt.planning.soft.Soft`); None: the hard objective.
 
     Returns:
         ``[P]``: the rollout's sum of rewards minus its terminal cost on the nominal trajectory
@@ -104,7 +108,7 @@ def plan_values(
     if scenario.planner.fidelity == "tracker":
         keys = (jax.random.PRNGKey(0) if scan_key is None else scan_key)[None]
     return plan_values_from_samples(
-        traj, keys, inputs, plans, planned, scenario, impl=impl, reward=reward
+        traj, keys, inputs, plans, planned, scenario, impl=impl, reward=reward, soft=soft
     )
 
 
@@ -145,7 +149,11 @@ def _polar_box(v_max: Float[Array, " k"], center: Float[Array, " k"], N: int):
 
 def _plans_of(x: Float[Array, "... D"], k: int, N: int) -> Float[Array, "... N k 2"]:
     """Velocities ``[..., N, k, 2]`` of agent-major polar plans ``[..., 2 k N]``."""
-    v = de.polar_to_velocity(x)  # [..., k N, 2]
+    return _plans_of_velocities(de.polar_to_velocity(x), k, N)
+
+
+def _plans_of_velocities(v: Float[Array, "... kN 2"], k: int, N: int) -> Float[Array, "... N k 2"]:
+    """Plans ``[..., N, k, 2]`` of agent-major velocity pairs ``[..., k N, 2]``."""
     v = v.reshape(*v.shape[:-2], k, N, 2)
     return jnp.swapaxes(v, -3, -2)
 
@@ -211,17 +219,19 @@ def optimise_agent(
     lower, upper = _polar_box(inputs.params.v_max[i][None], center, N)
     scan_key = jax.random.fold_in(key, SCAN_TAG)
 
-    def fitness(pop):
-        own = _plans_of(pop, 1, N)[..., 0, :]  # [P, N, 2]
-        plans = jnp.broadcast_to(plan, (pop.shape[0], N, n, 2)).at[:, :, i].set(own)
-        return plan_values(inputs, plans, mine, scenario, reward=reward, scan_key=scan_key)
+    def values(v, soft=None):  # v [P, N, 2]: agent i's plans
+        own = _plans_of_velocities(v, 1, N)[..., 0, :]  # [P, N, 2]
+        plans = jnp.broadcast_to(plan, (v.shape[0], N, n, 2)).at[:, :, i].set(own)
+        return plan_values(
+            inputs, plans, mine, scenario, reward=reward, scan_key=scan_key, soft=soft
+        )
 
     flown = base_plan(inputs, plan, planned, scenario)[:, i][:, None]  # [N, 1, 2]
     const = jnp.broadcast_to(base_u[i], (N, 1, 2))
     seeds = jnp.stack([_polar_of(flown, center), _polar_of(const, center)])
-    res, f0 = de.maximize_with_initial(key, fitness, lower, upper, settings, seeds=seeds)
-    plan = plan.at[:, i].set(_plans_of(res.best_x, 1, N)[:, 0])
-    return plan, mine, f0[0], res.best_f
+    r = optimize.maximize(key, values, lower, upper, settings, scenario, seeds=seeds)
+    plan = plan.at[:, i].set(_plans_of_velocities(r.best_v, 1, N)[:, 0])
+    return plan, mine, r.seed_f[0], r.best_f
 
 
 def optimise_sequential(
@@ -300,12 +310,14 @@ def optimise_joint(
 
     scan_key = jax.random.fold_in(key, SCAN_TAG)
 
-    def fitness(pop):
-        plans = _plans_of(pop, n, N)
-        return plan_values(inputs, plans, None, scenario, reward=reward, scan_key=scan_key)
+    def values(v, soft=None):
+        plans = _plans_of_velocities(v, n, N)
+        return plan_values(
+            inputs, plans, None, scenario, reward=reward, scan_key=scan_key, soft=soft
+        )
 
     plan0, planned0 = _base_start(base_u, N)
     flown = base_plan(inputs, plan0, planned0, scenario)
     seeds = jnp.stack([_polar_of(flown, center), _polar_of(plan0, center)])
-    res, f0 = de.maximize_with_initial(key, fitness, lower, upper, settings, seeds=seeds)
-    return PlanDecision(_plans_of(res.best_x, n, N), f0[:1], res.best_f[None])
+    r = optimize.maximize(key, values, lower, upper, settings, scenario, seeds=seeds)
+    return PlanDecision(_plans_of_velocities(r.best_v, n, N), r.seed_f[:1], r.best_f[None])

@@ -38,7 +38,7 @@ import jax.numpy as jnp
 
 from jaxmtt.fleet import FleetParams, FleetState, Policy
 from jaxmtt.numbers import replace
-from jaxmtt.planning import de, nbo
+from jaxmtt.planning import de, nbo, optimize
 from jaxmtt.planning.base_policy import (
     base_policy,
     coverage_velocity,
@@ -236,17 +236,21 @@ def optimise_agents(key, state, params, scenario, base_u, *, reward: RewardFn | 
         else:
             u_fixed, me = u, i
 
-        def fitness(pop):
-            v = de.polar_to_velocity(pop)[:, 0, :]  # [P, 2]
-            U = jnp.broadcast_to(u_fixed, (pop.shape[0], *u_fixed.shape)).at[:, me, :].set(v)
-            return q_values_from_samples(trajs, scan_keys, inputs, U, scenario, reward=reward)
+        def values(v, soft=None):  # v [P, 1, 2]: agent i's candidates
+            U = jnp.broadcast_to(u_fixed, (v.shape[0], *u_fixed.shape)).at[:, me, :].set(v[:, 0])
+            return q_values_from_samples(
+                trajs, scan_keys, inputs, U, scenario, reward=reward, soft=soft
+            )
 
         seed = de.velocity_to_polar(u[i][None], heading_center=center)[None, :]
-        # the seed's Q comes from the DE's own evaluation of its initial population: the
-        # Q-value kernel is traced and compiled once per decision
-        res, q_init = de.maximize_with_initial(k_de, fitness, lower, upper, settings, seeds=seed)
-        u_new = u.at[i].set(de.polar_to_velocity(res.best_x)[0])
-        return u_new, (q_init[0], res.best_f)
+        # the seed's Q comes from the optimiser's own evaluation of its starts: the Q-value
+        # kernel is traced and compiled once per decision (twice with a gradient phase)
+        flown = state.agents.vel[i][None, None]  # the gradient's extra start
+        r = optimize.maximize(
+            k_de, values, lower, upper, settings, scenario, seeds=seed, extra=flown
+        )
+        u_new = u.at[i].set(r.best_v[0])
+        return u_new, (r.seed_f[0], r.best_f)
 
     u, (q_before, q_after) = jax.lax.scan(turn, base_u, jnp.arange(n))
     return u, q_before, q_after
@@ -332,14 +336,17 @@ def all_at_once_decide(scenario: Scenario, *, reward: RewardFn | None = None) ->
         center = _heading_of(base_u)
         lower, upper = de.polar_bounds(params.v_max, n, heading_center=center)
 
-        def fitness(pop):
+        def values(v, soft=None):
             return q_values_from_samples(
-                trajs, scan_keys, inputs, de.polar_to_velocity(pop), scenario, reward=reward
+                trajs, scan_keys, inputs, v, scenario, reward=reward, soft=soft
             )
 
         seed = de.velocity_to_polar(base_u, heading_center=center)[None, :]
-        res, q_init = de.maximize_with_initial(k_de, fitness, lower, upper, settings, seeds=seed)
-        return de.polar_to_velocity(res.best_x), q_init[0], res.best_f
+        flown = state.agents.vel[None]
+        r = optimize.maximize(
+            k_de, values, lower, upper, settings, scenario, seeds=seed, extra=flown
+        )
+        return r.best_v, r.seed_f[0], r.best_f
 
     decide.optimise = optimise_joint  # (u, q_base, q_best) for tests and diagnostics
     return decide

@@ -61,6 +61,7 @@ if TYPE_CHECKING:
     from jaxtyping import Array, Bool, Float
 
     from jaxmtt.config import Scenario
+    from jaxmtt.planning.soft import Soft
 
 
 def consensus_matrix(
@@ -291,6 +292,7 @@ def q_values_from_samples(
     *,
     impl: str = "fused",
     reward: RewardFn | None = None,
+    soft: Soft | None = None,
 ) -> Float[Array, " P"]:
     """Q-values of a population for given sampled trajectories (mean over samples).
 
@@ -299,7 +301,15 @@ def q_values_from_samples(
     ``tracker`` fidelity. The values of one-period plans (:func:`plan_values_from_samples`).
     """
     return plan_values_from_samples(
-        trajs, scan_keys, inputs, first_actions[:, None], None, scenario, impl=impl, reward=reward
+        trajs,
+        scan_keys,
+        inputs,
+        first_actions[:, None],
+        None,
+        scenario,
+        impl=impl,
+        reward=reward,
+        soft=soft,
     )
 
 
@@ -313,6 +323,7 @@ def plan_values_from_samples(
     *,
     impl: str = "fused",
     reward: RewardFn | None = None,
+    soft: Soft | None = None,
 ) -> Float[Array, " P"]:
     """Values of a population of plans for given trajectories (mean over the trajectories).
 
@@ -330,6 +341,9 @@ def plan_values_from_samples(
         impl: ``"fused"`` or ``"reference"`` for the ``information`` fidelity (the tracker
             fidelity has the fused implementation only).
         reward: A custom reward (:data:`RewardFn`; information fidelity only).
+        soft: The edges of the smooth Q-value (:class:`jaxmtt.planning.soft.Soft`, the
+            gradient optimiser's; the fused kernel's ``information`` fidelity, built-in
+            rewards only); None: the hard Q-value.
 
     Returns:
         ``[P]``: the sum of the horizon's rewards (minus the terminal cost) averaged over the
@@ -342,6 +356,15 @@ def plan_values_from_samples(
             f"{scenario.planner.horizon}"
         )
     fid = scenario.planner.fidelity
+    if soft is not None:
+        if reward is not None or impl != "fused":
+            raise ValueError(
+                "the soft Q-value (the gradient optimiser's) is the fused kernel's with the "
+                "built-in rewards: allowed impl = 'fused' and reward = None"
+            )
+        from jaxmtt.planning.fused import plan_values_fused
+
+        return plan_values_fused(trajs, inputs, plans, planned, scenario, None, soft=soft)
     if fid == "tracker":
         if reward is not None:
             raise ValueError(

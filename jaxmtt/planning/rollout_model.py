@@ -69,6 +69,8 @@ def mwtp_penalty(
     py: Float[Array, "n ..."],
     half_fov: Float[Array, " n"],
     gamma: float | Float[Array, ""],
+    *,
+    unseen: Float[Array, "T ..."] | None = None,
 ) -> Float[Array, "..."]:
     """The MWTP of the module docstring for every batch element.
 
@@ -81,6 +83,9 @@ def mwtp_penalty(
         py: Agent y.
         half_fov: Half the side of each agent's square field of view ``[n]``.
         gamma: Weight of the penalty.
+        unseen: The soft Q-value's weight of "in no FoV" (``jaxmtt.planning.soft``): each
+            penalty term is weighted by it (the order and the assignment stay the hard rule's);
+            None: the hard test.
 
     Returns:
         The penalty (>= 0), with the trailing batch shape.
@@ -108,7 +113,11 @@ def mwtp_penalty(
         k = jnp.argmin(dist + given, axis=0)
         mine = agents == k[None]
         d_k = jnp.sum(jnp.where(mine, dist, 0.0), axis=0)
-        penalty = penalty + jnp.where(ok, gamma * d_k * tr, 0.0)
+        if unseen is None:
+            penalty = penalty + jnp.where(ok, gamma * d_k * tr, 0.0)
+        else:
+            w = jnp.where(pick(visible), pick(unseen), 0.0)
+            penalty = penalty + w * gamma * d_k * tr
         given = given + jnp.where(mine & ok[None], dist, 0.0)
     return penalty
 
