@@ -28,6 +28,7 @@ SCRIPTS = (
     "bench_scaling",
     "bench_experiment",
     "bench_compile",
+    "bench_gradient",
     "profile_swarm",
 )
 
@@ -219,3 +220,20 @@ def test_profile_swarm_json():
     for name in ("sensing_step", "consensus (active slots)", "association (LBP, active rows)"):
         assert pieces[name]["median_ms"] > 0 and pieces[name]["calls_per_trial"] == 200
     assert doc["trial"]["median_s"] > 0
+
+
+def test_bench_gradient_json():
+    """The optimiser comparison's recorded JSON: every world, every optimiser, paired gains."""
+    doc = _recorded("bench_gradient")
+    assert doc["benchmark"] == "bench_gradient" and doc["quick"] is False
+    assert set(doc["results"]) == {"parking", "forest", "swarm"}
+    assert sum(w["states"] for w in doc["results"].values()) == 200
+    for w in doc["results"].values():
+        opts = w["optimisers"]
+        assert {"de g=10", "gradient s=5", "de+gradient"} <= set(opts)
+        for o in opts.values():
+            assert o["time"]["median_ms"] > 0 and o["compile_s"] > 0
+            assert o["gain_mean"] >= 0  # every optimiser keeps its seed: never below the base
+            assert {"mean", "ci95_half"} <= set(o["gain_minus_de_default"])
+        assert w["gradient_at_de_default_time"] in opts
+        assert set(w["time_to_reach_de_default_median_gain"]) == {"de", "gradient"}

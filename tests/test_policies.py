@@ -68,6 +68,24 @@ def test_agent_by_agent_steps_never_lower_q(decision_state, local):
 
 
 @pytest.mark.jitted
+def test_gradient_planner_never_below_its_seeds(decision_state):
+    """Agent-by-agent with ``optimizer = "gradient"`` on a parking decision: every turn's hard
+    Q after is at least the Q before (the base action is a start and every iterate is scored)
+    and the velocities stay within v_max (the optimiser's jitted-vs-eager check is on a toy
+    objective, ``tests/test_gradient.py``)."""
+    sc, state, params = decision_state
+    sc = _small(sc, samples=4, optimizer="gradient", gradient_steps=2, gradient_starts=3)
+
+    def run(key):
+        base_u = base_policy_decide(sc)(None, state, params)
+        return optimise_agents(key, state, params, sc, base_u)
+
+    u, q_before, q_after = jax.jit(run)(jax.random.PRNGKey(1))
+    assert np.all(np.asarray(q_after) >= np.asarray(q_before))
+    assert np.all(np.linalg.norm(np.asarray(u), axis=-1) <= np.asarray(params.v_max) + 1e-4)
+
+
+@pytest.mark.jitted
 def test_all_at_once_not_below_base(decision_state):
     sc, state, params = decision_state
     sc = _small(sc)

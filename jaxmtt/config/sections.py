@@ -788,10 +788,14 @@ class PlannerConfig:
         choices=OPTIMIZERS,
     )
     gradient_steps: int = setting(
-        10, doc="Gradient optimiser: ascent steps per start.", lo=1, hi=10_000
+        5,
+        doc="Gradient optimiser: ascent steps per start (the defaults, 5 steps from 2 starts, "
+        "take the DE default's decision time on the lot: ``benchmarks/bench_gradient.py``).",
+        lo=1,
+        hi=10_000,
     )
     gradient_starts: int = setting(
-        4,
+        2,
         doc="Gradient optimiser: starts per optimisation: the DE's seeds (the base action; "
         "NBO: the base plan's flown and constant velocities), the action flown last (MCR), DE's "
         "best (``de+gradient``), and uniform draws in the box for the rest (at least the fixed "

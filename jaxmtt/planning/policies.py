@@ -203,8 +203,50 @@ def _heading_of(v):
     return jnp.arctan2(v[..., 1], v[..., 0])
 
 
+def agent_turn(key, state, params, scenario, u, i, *, reward: RewardFn | None = None):
+    """Agent ``i``'s turn of Algorithm 1: the best action of its own, the others' ``u`` fixed.
+
+    The samples (and the tracker fidelity's scans) are drawn from ``fold_in(key, i)``'s first
+    half, the optimiser (``planner.optimizer``, :func:`jaxmtt.planning.optimize.maximize`) uses
+    its second: two optimisers given the same key plan on the same samples.
+
+    Returns:
+        ``(u, q_before, q_after)``: ``u`` with row ``i`` set to the chosen action, and the
+        Q-value (on agent ``i``'s belief and samples) of the joint action before and after.
+    """
+    pl = scenario.planner
+    n = u.shape[0]
+    settings = de.planner_settings(pl, pl.population)
+    m = pl.local_agents if 0 < pl.local_agents < n else 0  # 0: the whole fleet
+    k_samples, k_de = jax.random.split(jax.random.fold_in(key, i))
+    belief = agent_belief(state, scenario, i)
+    window = agent_window(state, params, scenario, i, state.agents.pos[i][None])
+    inputs = PlanInputs(belief, state.agents.pos, params, window)
+    trajs, scan_keys = draw_samples(k_samples, belief, scenario)
+    center = _heading_of(u[i])
+    lower, upper = de.polar_bounds(params.v_max[i], 1, heading_center=center)
+    if m:  # the local fleet: agent i (local index 0) and its m - 1 nearest
+        idx = local_fleet(state.agents.pos, i, m)
+        inputs, u_fixed, me = local_inputs(inputs, idx), u[idx], 0
+    else:
+        u_fixed, me = u, i
+
+    def values(v, soft=None):  # v [P, 1, 2]: agent i's candidates
+        U = jnp.broadcast_to(u_fixed, (v.shape[0], *u_fixed.shape)).at[:, me, :].set(v[:, 0])
+        return q_values_from_samples(
+            trajs, scan_keys, inputs, U, scenario, reward=reward, soft=soft
+        )
+
+    seed = de.velocity_to_polar(u[i][None], heading_center=center)[None, :]
+    # the seed's Q comes from the optimiser's own evaluation of its starts: the Q-value
+    # kernel is traced and compiled once per decision (twice with a gradient phase)
+    flown = state.agents.vel[i][None, None]  # the gradient's extra start
+    r = optimize.maximize(k_de, values, lower, upper, settings, scenario, seeds=seed, extra=flown)
+    return u.at[i].set(r.best_v[0]), r.seed_f[0], r.best_f
+
+
 def optimise_agents(key, state, params, scenario, base_u, *, reward: RewardFn | None = None):
-    """Algorithm 1: optimise each agent's action in turn, the others fixed.
+    """Algorithm 1: optimise each agent's action in turn (:func:`agent_turn`), the others fixed.
 
     ``reward``: a custom planner reward (:data:`jaxmtt.planning.qvalue.RewardFn`) instead of
     ``planner.reward``.
@@ -212,45 +254,16 @@ def optimise_agents(key, state, params, scenario, base_u, *, reward: RewardFn | 
     Returns:
         ``(u, q_before, q_after)``: the joint action, and for each agent ``i`` the Q-value (on
         agent ``i``'s belief and samples) of the joint action before and after its turn.
-        ``q_after >= q_before`` because the action before the turn seeds the population and
-        the best member is kept.
+        ``q_after >= q_before`` because the action before the turn is a start (DE's seed) and
+        the best candidate is kept.
     """
-    pl = scenario.planner
     n = base_u.shape[0]
-    settings = de.planner_settings(pl, pl.population)
-    m = pl.local_agents if 0 < pl.local_agents < n else 0  # 0: the whole fleet
 
-    # A lax.scan over the agents (not a Python loop): the Q-value and the DE are traced and
-    # compiled once, whatever the number of agents.
+    # A lax.scan over the agents (not a Python loop): the Q-value and the optimiser are traced
+    # and compiled once, whatever the number of agents.
     def turn(u, i):
-        k_samples, k_de = jax.random.split(jax.random.fold_in(key, i))
-        belief = agent_belief(state, scenario, i)
-        window = agent_window(state, params, scenario, i, state.agents.pos[i][None])
-        inputs = PlanInputs(belief, state.agents.pos, params, window)
-        trajs, scan_keys = draw_samples(k_samples, belief, scenario)
-        center = _heading_of(u[i])
-        lower, upper = de.polar_bounds(params.v_max[i], 1, heading_center=center)
-        if m:  # the local fleet: agent i (local index 0) and its m - 1 nearest
-            idx = local_fleet(state.agents.pos, i, m)
-            inputs, u_fixed, me = local_inputs(inputs, idx), u[idx], 0
-        else:
-            u_fixed, me = u, i
-
-        def values(v, soft=None):  # v [P, 1, 2]: agent i's candidates
-            U = jnp.broadcast_to(u_fixed, (v.shape[0], *u_fixed.shape)).at[:, me, :].set(v[:, 0])
-            return q_values_from_samples(
-                trajs, scan_keys, inputs, U, scenario, reward=reward, soft=soft
-            )
-
-        seed = de.velocity_to_polar(u[i][None], heading_center=center)[None, :]
-        # the seed's Q comes from the optimiser's own evaluation of its starts: the Q-value
-        # kernel is traced and compiled once per decision (twice with a gradient phase)
-        flown = state.agents.vel[i][None, None]  # the gradient's extra start
-        r = optimize.maximize(
-            k_de, values, lower, upper, settings, scenario, seeds=seed, extra=flown
-        )
-        u_new = u.at[i].set(r.best_v[0])
-        return u_new, (r.seed_f[0], r.best_f)
+        u, q0, q1 = agent_turn(key, state, params, scenario, u, i, reward=reward)
+        return u, (q0, q1)
 
     u, (q_before, q_after) = jax.lax.scan(turn, base_u, jnp.arange(n))
     return u, q_before, q_after
