@@ -52,6 +52,7 @@ from jaxmtt.fleet import FleetState, fleet_params
 from jaxmtt.planning.policies import agent_turn, base_policy_decide, make_policy
 from jaxmtt.sim.closed_loop import simulate, trial_key
 from jaxmtt.types import AgentState
+from jaxmtt.world.forest import forest_circles, forest_key
 
 DE_BUDGETS = (3, 10, 20)
 GRADIENT_BUDGETS = (2, 5, 10)
@@ -72,28 +73,37 @@ def variants(sc, quick: bool) -> dict:
     return out
 
 
+def trial_params(sc, t: int):
+    """The fleet parameters of trial ``t`` (seed 0): with a random forest, its circles."""
+    if getattr(sc.map, "forest", None) is None:
+        return fleet_params(sc)
+    return fleet_params(sc, map_circles=forest_circles(forest_key(trial_key(0, t)), sc.map))
+
+
 def decision_pairs(sc, trials: int, first: int, per_state: int, count: int):
-    """``count`` (state, agent) pairs from base-policy trials (states stacked on axis 0)."""
+    """``count`` (state, agent, params) triples from base-policy trials (stacked on axis 0)."""
     run = jax.jit(lambda k: simulate(k, sc, make_policy("base", sc)))
     n = len(sc.agents)
-    states, agents = [], []
+    states, agents, params = [], [], []
     for t in range(trials):
         res = run(trial_key(0, t))
+        p = trial_params(sc, t)
         for e in range(first, sc.sim.epochs):
             tables = jax.tree.map(lambda a, e=e: a[e], res.tables)
             ag = AgentState(res.agent_pos[e], res.agent_theta[e], res.control[e])
             st = FleetState(ag, tables, jnp.zeros(n, jnp.int32), res.control[e])
             for j in range(per_state):
                 states.append(st)
+                params.append(p)
                 agents.append((len(agents) * 7 + j) % n)
-    states, agents = states[:count], agents[:count]
-    return jax.tree.map(lambda *a: jnp.stack(a), *states), jnp.asarray(agents, jnp.int32)
+    stack = lambda xs: jax.tree.map(lambda *a: jnp.stack(a), *xs[:count])  # noqa: E731
+    return stack(states), jnp.asarray(agents[:count], jnp.int32), stack(params)
 
 
-def turn_fn(sc, params):
-    """One agent-by-agent turn from the base actions: ``(key, state, agent) -> gain``."""
+def turn_fn(sc):
+    """One agent-by-agent turn from the base actions: ``(key, state, agent, params) -> gain``."""
 
-    def turn(key, state, agent):
+    def turn(key, state, agent, params):
         base_u = base_policy_decide(sc)(None, state, params)
         _, q0, q1 = agent_turn(key, state, params, sc, base_u, agent)
         return q1 - q0
@@ -111,18 +121,19 @@ def world(name, trials, first, per_state, count, quick, repeats):
     if quick:
         sc = with_epochs(sc, 8)
         trials, first, per_state, count = 1, 5, 1, 3
-    params = fleet_params(sc)
-    states, agents = decision_pairs(sc, trials, first, per_state, count)
+    states, agents, params = decision_pairs(sc, trials, first, per_state, count)
     key = jax.random.PRNGKey(0)
-    pick = lambda i: jax.tree.map(lambda a: a[i], states)  # noqa: E731
+
+    def args_of(i):
+        at = lambda t: jax.tree.map(lambda a: a[i], t)  # noqa: E731
+        return jax.random.fold_in(key, i), at(states), agents[i], at(params)
+
     rows, calls = {}, {}
     for label, v in variants(sc, quick).items():
-        fn, compile_s = compile_jitted(turn_fn(v, params), key, pick(0), agents[0])
-        gains = np.array(
-            [float(fn(jax.random.fold_in(key, i), pick(i), agents[i])) for i in range(count)]
-        )
+        fn, compile_s = compile_jitted(turn_fn(v), *args_of(0))
+        gains = np.array([float(fn(*args_of(i))) for i in range(count)])
         rows[label] = {"compile_s": compile_s, "gain": gains}
-        calls[label] = (fn, [(jax.random.fold_in(key, i), pick(i), agents[i]) for i in range(3)])
+        calls[label] = (fn, [args_of(i) for i in range(3)])
     cycle = {k: iter(range(10**9)) for k in calls}
 
     def call(label):
@@ -168,8 +179,14 @@ def world(name, trials, first, per_state, count, quick, repeats):
 
 def main() -> None:
     ap = parser("bench_gradient", __doc__, repeats=15)
+    names = [w[0] for w in WORLDS]
+    ap.add_argument("--worlds", default=None, help=f"comma-separated subset of {names}")
     args = ap.parse_args()
-    worlds = WORLDS[:1] if args.quick else WORLDS
+    chosen = args.worlds.split(",") if args.worlds else names[:1] if args.quick else names
+    bad = sorted(set(chosen) - set(names))
+    if bad:
+        ap.error(f"--worlds: {bad} not among {names}")
+    worlds = [w for w in WORLDS if w[0] in chosen]
     results = {}
     for w in worlds:
         results[w[0]] = world(*w, args.quick, 3 if args.quick else args.repeats)

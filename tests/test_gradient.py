@@ -23,6 +23,7 @@ from test_qvalue import TRAJS, make_scenario, plan_inputs
 from jaxmtt.config import ConfigError, PlannerConfig
 from jaxmtt.planning import de, optimize
 from jaxmtt.planning.fused import plan_values_fused
+from jaxmtt.planning.qvalue import plan_values_from_samples
 from jaxmtt.planning.soft import Soft, choice_weights
 
 #: (comm_range, terminal, periods): the shared path (complete graph), the per-agent path with
@@ -155,3 +156,19 @@ def test_soft_edge_final_above_the_edge_is_refused():
         PlannerConfig(soft_edge=1.0, soft_edge_final=2.0)
     with pytest.raises(ConfigError, match="optimizer"):
         PlannerConfig(optimizer="adam")
+
+
+def test_a_custom_reward_with_the_soft_q_is_refused_by_name():
+    """The reference rollout (custom rewards) has no soft form: the error names the setting."""
+    sc = make_scenario()
+    with pytest.raises(ValueError, match="planner.optimizer = 'de'"):
+        plan_values_from_samples(
+            jnp.asarray(TRAJS),
+            None,
+            plan_inputs(sc),
+            jnp.zeros((1, 1, 3, 2)),
+            None,
+            sc,
+            reward=lambda *a: 0.0,
+            soft=Soft(jnp.asarray(1.0), jnp.asarray(0.2)),
+        )
