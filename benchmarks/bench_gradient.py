@@ -14,7 +14,8 @@ samples: the gains are paired by decision state.
 **Optimisers.** ``"de"`` with ``planner.generations`` in ``DE_BUDGETS`` (3, 10, 20;
 population 16, the default 10 among them), ``"gradient"`` with ``planner.gradient_steps`` in
 ``GRADIENT_BUDGETS`` (2, 5, 10; 2 starts: the base action and the action flown last, the
-default 5 among them), and ``"de+gradient"`` at the defaults. Each is compiled once per scenario
+default 5 among them; and 5 steps from 4 starts, 2 of them uniform in the box), and
+``"de+gradient"`` at the defaults. Each is compiled once per scenario
 (compile seconds reported separately); its gains are those of one call per state; its
 decision time is the median of ``--repeats`` calls on the first states, round-robin over the
 optimisers (``block_until_ready``).
@@ -69,6 +70,8 @@ def variants(sc, quick: bool) -> dict:
     de_b, gr_b = ((1, 3), (1, 3)) if quick else (DE_BUDGETS, GRADIENT_BUDGETS)
     out = {f"de g={g}": with_planner(optimizer="de", generations=g) for g in de_b}
     out |= {f"gradient s={s}": with_planner(optimizer="gradient", gradient_steps=s) for s in gr_b}
+    if not quick:  # twice the starts (2 of them uniform in the box), the default steps
+        out["gradient s=5 k=4"] = with_planner(optimizer="gradient", gradient_starts=4)
     out["de+gradient"] = with_planner(optimizer="de+gradient")
     return out
 

@@ -43,7 +43,7 @@ HASH_NEUTRAL_DEFAULTS = {
         "optimizer": "de",
         "gradient_steps": 5,
         "gradient_starts": 2,
-        "gradient_lr": 0.1,
+        "gradient_lr": 0.3,
         "soft_edge": 2.0,
         "soft_edge_final": 0.25,
         "soft_choice": 0.2,

@@ -804,8 +804,10 @@ class PlannerConfig:
         hi=1024,
     )
     gradient_lr: float = setting(
-        0.1,
-        doc="Gradient optimiser: Adam's step size as a fraction of each agent's ``v_max``.",
+        0.3,
+        doc="Gradient optimiser: Adam's step size as a fraction of each agent's ``v_max`` (0.3 "
+        "by measurement: at 0.1 five steps stay too near their starts, "
+        '``benchmarks/README.md``, "The gradient optimiser").',
         lo=0.0,
         lo_open=True,
         hi=2.0,
