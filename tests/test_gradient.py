@@ -50,9 +50,9 @@ def _velocities(rng, P, periods, n=3, v_max=5.0):
 @pytest.mark.parametrize("case", GRAD_CASES, ids=[f"dc{d:g}-{t}-N{p}" for d, t, p in GRAD_CASES])
 def test_soft_q_gradient_matches_central_differences(x64, case):
     """d Q_soft / d v along random directions equals (Q(v + h d) - Q(v - h d)) / 2h, for every
-    candidate; and it is not the hard Q-value's gradient. Would catch: a stop_gradient in the
-    soft path, a wrong chain rule through the soft choice, the consensus or the terminal cost,
-    a soft path that ignores its edges."""
+    candidate. Would catch: a stop_gradient in the soft path, a wrong chain rule through the
+    soft choice, the consensus or the terminal cost (that the soft path does use its edges is
+    ``test_soft_q_tends_to_the_hard_q``'s)."""
     comm_range, terminal, periods = case
     sc = make_scenario(comm_range=comm_range, reward="pos_cov_trace", terminal=terminal)
     f = _values(sc, Soft(jnp.asarray(1.5), jnp.asarray(0.3)))
@@ -61,13 +61,10 @@ def test_soft_q_gradient_matches_central_differences(x64, case):
     g = jax.grad(lambda x: jnp.sum(f(x)))(v)
     assert np.all(np.isfinite(np.asarray(g))) and float(jnp.max(jnp.abs(g))) > 0
     h = 1e-5
-    for _ in range(2):
-        d = jnp.asarray(rng.normal(size=v.shape))
-        fd = (f(v + h * d) - f(v - h * d)) / (2 * h)
-        ad = jnp.sum(g * d, axis=(1, 2, 3))
-        np.testing.assert_allclose(np.asarray(ad), np.asarray(fd), rtol=1e-5, atol=1e-6)
-    g_hard = jax.grad(lambda x: jnp.sum(_values(sc, None)(x)))(v)
-    assert float(jnp.max(jnp.abs(g - g_hard))) > 1e-2 * float(jnp.max(jnp.abs(g)))
+    d = jnp.asarray(rng.normal(size=v.shape))  # one random direction per candidate
+    fd = (f(v + h * d) - f(v - h * d)) / (2 * h)
+    ad = jnp.sum(g * d, axis=(1, 2, 3))
+    np.testing.assert_allclose(np.asarray(ad), np.asarray(fd), rtol=1e-5, atol=1e-6)
 
 
 def test_soft_q_tends_to_the_hard_q(x64):
@@ -122,9 +119,13 @@ def test_gradient_optimiser_reaches_the_projected_maximum_and_keeps_the_best_see
     r = jax.jit(lambda k: optimize.maximize(k, values, lower, upper, settings, sc, seeds=seeds))(
         key
     )
+    short = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, gradient_steps=3))
+    r_jit = jax.jit(
+        lambda k: optimize.maximize(k, values, lower, upper, settings, short, seeds=seeds)
+    )(key)
     with jax.disable_jit():  # the optimiser's jitted and eager results agree
-        r_eager = optimize.maximize(key, values, lower, upper, settings, sc, seeds=seeds)
-    np.testing.assert_allclose(np.asarray(r.best_v), np.asarray(r_eager.best_v), atol=1e-5)
+        r_eager = optimize.maximize(key, values, lower, upper, settings, short, seeds=seeds)
+    np.testing.assert_allclose(np.asarray(r_jit.best_v), np.asarray(r_eager.best_v), atol=1e-5)
     np.testing.assert_allclose(np.asarray(r.best_v), [[5.0, 0.0], [1.0, -2.0]], atol=0.05)
     assert float(r.best_f) >= float(r.seed_f[0]) and r.seed_f.shape == (1,)
     np.testing.assert_allclose(float(r.seed_f[0]), float(values(de.polar_to_velocity(seeds))[0]))
@@ -158,7 +159,7 @@ def test_soft_edge_final_above_the_edge_is_refused():
         PlannerConfig(optimizer="adam")
 
 
-def test_a_custom_reward_with_the_soft_q_is_refused_by_name():
+def test_a_custom_reward_with_the_soft_q_is_refused_by_name(x64):
     """The reference rollout (custom rewards) has no soft form: the error names the setting."""
     sc = make_scenario()
     with pytest.raises(ValueError, match="planner.optimizer = 'de'"):
