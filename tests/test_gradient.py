@@ -24,7 +24,7 @@ from jaxmtt.config import ConfigError, PlannerConfig
 from jaxmtt.planning import de, optimize
 from jaxmtt.planning.fused import plan_values_fused
 from jaxmtt.planning.qvalue import plan_values_from_samples
-from jaxmtt.planning.soft import Soft, choice_weights
+from jaxmtt.planning.soft import Soft, choice_weights, log_within
 
 #: (comm_range, terminal, periods): the shared path (complete graph), the per-agent path with
 #: the MWTP terminal, and NBO-style plans over 2 periods with the mwtp terminal.
@@ -86,12 +86,31 @@ def test_choice_weights_are_a_softmax_over_the_eligible_options():
     """A numpy softmax: eligible options only, one-hot at a small temperature, zeros when
     nothing is eligible."""
     score = jnp.asarray([[1.0, 3.0, 2.0], [0.5, 0.1, 0.2]])
-    ok = jnp.asarray([[1.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
-    w = np.asarray(choice_weights(score, ok, 0.5, axis=1))
+    log_ok = jnp.log(jnp.asarray([[1.0, 0.0, 1.0], [0.0, 0.0, 0.0]]))
+    w = np.asarray(choice_weights(score, log_ok, 0.5, axis=1))
     e = np.exp(np.array([1.0, 2.0]) / 0.5)
     np.testing.assert_allclose(w[0], [e[0] / e.sum(), 0.0, e[1] / e.sum()], rtol=1e-6)
     np.testing.assert_array_equal(w[1], 0.0)
-    np.testing.assert_allclose(np.asarray(choice_weights(score, ok, 1e-4, axis=1))[0], [0, 0, 1])
+    np.testing.assert_allclose(
+        np.asarray(choice_weights(score, log_ok, 1e-4, axis=1))[0], [0, 0, 1]
+    )
+
+
+def test_a_track_outside_d0_loses_the_soft_choice_as_the_edge_shrinks():
+    """The soft "near" choice at the annealed widths: a track 5 m outside ``d0`` but 10x more
+    uncertain than one inside must lose as edge and temperature shrink together (the
+    eligibility inside the temperature). Would catch the eligibility multiplied outside the
+    softmax, where the ratio edge / temperature, constant under the annealing, lets the
+    uncertain outsider win at every width."""
+    d0 = 30.0
+    dist = jnp.asarray([20.0, 35.0])
+    score = -jnp.log(jnp.asarray([10.0, 1.0]))  # -log tr(Omega): the outsider is uncertain
+    last = []
+    for edge, choice in ((2.0, 0.2), (0.25, 0.025), (0.05, 0.005)):
+        w = np.asarray(choice_weights(score, log_within(dist, d0, edge), choice, axis=0))
+        last.append(w[0])
+    assert last[1] > 0.999 and last[2] > 0.999999
+    assert last[0] < last[1]
 
 
 def _planner(**kw):

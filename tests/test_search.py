@@ -306,6 +306,41 @@ def test_search_term_matches_numpy(x64, impl, search, comm_range):
     np.testing.assert_allclose(got, want, rtol=1e-9)
 
 
+@pytest.mark.jitted
+@pytest.mark.parametrize("comm_range", [200.0, 22.0])
+def test_soft_q_of_the_map_search_tends_to_the_hard_q_and_has_its_gradient(x64, comm_range):
+    """The gradient optimiser's soft Q-value with the map-seeking base policy and the search
+    term (``jaxmtt.planning.soft``): with edge and temperature 1e-7 it is the hard Q-value
+    (relative 1e-9); at edge 1 m its gradient equals central differences. Would catch a soft
+    cell choice that does not tend to ``choose_cell``'s, or a NaN from the soft choice's logs
+    of empty cells."""
+    from jaxmtt.planning.soft import Soft
+
+    sc = _q_world("map", "gospa", comm_range)
+    inputs, _ = _inputs(sc, _rng_map(6))
+    trajs = jnp.asarray(_trajs(sc))
+
+    @jax.jit
+    def f(u, edge, choice):
+        soft = None if edge is None else Soft(edge, choice)
+        return q_values_from_samples(trajs, None, inputs, u, sc, soft=soft)
+
+    u = jnp.asarray(U) + 0.3  # off the hover point (a zero velocity has no heading)
+    tiny = jnp.asarray(1e-7)
+    np.testing.assert_allclose(
+        np.asarray(f(u, tiny, tiny)), np.asarray(f(u, None, None)), rtol=1e-9
+    )
+    edge, choice = jnp.asarray(1.0), jnp.asarray(0.3)
+    g = jax.grad(lambda x: jnp.sum(f(x, edge, choice)))(u)
+    assert np.all(np.isfinite(np.asarray(g)))
+    d = jnp.asarray(np.random.default_rng(2).normal(size=u.shape))
+    h = 1e-5
+    fd = (f(u + h * d, edge, choice) - f(u - h * d, edge, choice)) / (2 * h)
+    np.testing.assert_allclose(
+        np.asarray(jnp.sum(g * d, axis=(1, 2))), np.asarray(fd), rtol=1e-5, atol=1e-6
+    )
+
+
 _PLAN = jax.jit(plan_values_from_samples, static_argnames=("scenario", "impl"))
 
 

@@ -45,6 +45,12 @@ def per_trial(results, policy: str) -> dict[str, np.ndarray]:
     return out
 
 
+def paired(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> tuple[int, dict]:
+    """Per-trial differences ``a - b`` of every metric over the trials both have."""
+    n = min(len(a["ospa"]), len(b["ospa"]))
+    return n, {k: a[k][:n] - b[k][:n] for k in METRICS}
+
+
 def _ci(x: np.ndarray, scale: float = 1.0, digits: int = 2) -> str:
     m, h = mean_ci95(np.asarray(x, float))
     if not math.isfinite(float(h)):
@@ -109,9 +115,7 @@ def main(argv=None) -> int:
             "|---|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for p in PLANNERS:
-            a, b = data[(p, "tracker")], data[(p, "information")]
-            n = min(len(a["ospa"]), len(b["ospa"]))
-            diff = {k: a[k][:n] - b[k][:n] for k in METRICS}
+            n, diff = paired(data[(p, "tracker")], data[(p, "information")])
             lines.append(
                 f"| {p} | {n} | {_ci(diff['ospa'])} | {_ci(diff['gospa'])} | "
                 f"{_ci(diff['missed'])} | {_ci(diff['false'])} | {_ci(diff['switches'])} | "

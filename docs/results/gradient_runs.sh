@@ -15,11 +15,12 @@ for sc in parking forest; do
   run $S/$sc-de-gradient.toml $G $R/$sc-de-gradient
 done
 for d in $R/*/; do python -m jaxmtt report "$d" > /dev/null; done
-# The swarm (20 trials; about 20 min per directory on the 2-core CPU): agent-by-agent with DE
-# and with the gradient (SWARM=1 bash docs/results/gradient_runs.sh).
+# The swarm (20 trials; 10-30 min per directory on the 2-core CPU): agent-by-agent with each
+# optimiser (SWARM=1 bash docs/results/gradient_runs.sh).
 if [ -n "$SWARM" ]; then
   run20() { python -m jaxmtt run --scenario "$1" --policy agent-by-agent --trials 20 --seed 0 --workers 2 --quiet --out "$2"; }
   run20 swarm $R/swarm
   run20 $S/swarm-gradient.toml $R/swarm-gradient
+  run20 $S/swarm-de-gradient.toml $R/swarm-de-gradient
   for d in $R/swarm*/; do python -m jaxmtt report "$d" > /dev/null; done
 fi

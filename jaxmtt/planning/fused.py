@@ -33,7 +33,14 @@ from jaxmtt.planning.rollout_model import (
     search_reward,
     search_window,
 )
-from jaxmtt.planning.soft import Soft, choice_weights, safe_log, soft_square, soft_within
+from jaxmtt.planning.soft import (
+    Soft,
+    choice_weights,
+    log_within,
+    safe_log,
+    safe_norm,
+    soft_square,
+)
 from jaxmtt.search.map import look_cells
 from jaxmtt.sensors.camera import fov_entries, noise_inv_entries
 from jaxmtt.utils.linalg import (
@@ -201,16 +208,19 @@ def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl, cells=None, soft
 def _soft_base_action(dx, dy, dist, tr_om, valid, params, tau, pl, cells, px, py, soft):
     """The soft base policy (:mod:`jaxmtt.planning.soft`): a weighted mean of base velocities.
 
-    The tracks within ``d0`` are weighted by ``soft_within(dist, d0)`` and chosen by a softmax
-    of ``-log tr(Omega)``; ``none_near = prod_k (1 - near_k)`` is the soft "no track within
-    ``d0``", under which ``search = "uncertain"`` takes every valid track, ``"none"`` hovers and
+    Track ``k`` is within ``d0`` with the soft weight ``near_k = sigmoid((d0 - d_k) / edge)``
+    (in log space, :func:`log_within`), the near tracks are chosen by a softmax of ``-log
+    tr(Omega)``, and ``none_near = prod_k (1 - near_k)`` is the soft "no track within ``d0``",
+    under which ``search = "uncertain"`` takes every valid track, ``"none"`` hovers and
     ``"map"`` flies the softmax of the cells' ``log`` score (or, with no mass, as
     ``"uncertain"``). ``edge, choice -> 0``: :func:`_base_action`'s hard rule.
     """
     v0 = params.v0[:, None, None]
-    ok = valid.astype(dist.dtype)  # [1, T, 1]
-    near = ok * soft_within(dist, params.d0[:, None, None], soft.edge)  # [n, T, B]
-    none_near = jnp.prod(1.0 - near, axis=1)  # [n, B]
+    dist = safe_norm(dx, dy)  # no NaN derivative with an agent on a track
+    d0 = params.d0[:, None, None]
+    log_near = jnp.where(valid, log_within(dist, d0, soft.edge), -jnp.inf)  # [n, T, B]
+    log_far = log_within(-dist, -d0, soft.edge)  # log(1 - near): dist > d0, softly
+    none_near = jnp.exp(jnp.sum(jnp.where(valid, log_far, 0.0), axis=1))
     sign = pl.base_policy_sign
     vx, vy = base_velocity_entries(dx, dy, dist, valid, v0, tau, sign)  # toward each track
     score = -safe_log(tr_om)
@@ -218,21 +228,22 @@ def _soft_base_action(dx, dy, dist, tr_om, valid, params, tau, pl, cells, px, py
     def toward(weights):
         return jnp.sum(weights * vx, axis=1), jnp.sum(weights * vy, axis=1)
 
-    near_x, near_y = toward(choice_weights(score, near, soft.choice, axis=1))
+    near_x, near_y = toward(choice_weights(score, log_near, soft.choice, axis=1))
     if pl.search == "none":
         keep = 1.0 - none_near
         return keep * near_x, keep * near_y
-    any_x, any_y = toward(choice_weights(score, jnp.broadcast_to(ok, near.shape), soft.choice, 1))
+    log_valid = jnp.broadcast_to(jnp.where(valid, 0.0, -jnp.inf), log_near.shape)
+    any_x, any_y = toward(choice_weights(score, log_valid, soft.choice, 1))
     if pl.search == "map":
         cx, cy, det = cells
         has_cell = jnp.max(det, axis=0) > 0  # [B]
         out_x, out_y = [], []
         for i in range(px.shape[0]):  # one agent at a time on [C, B] (see _cell_offsets)
             cdx, cdy = cx - px[i][None], cy - py[i][None]
-            cd = jnp.sqrt(cdx * cdx + cdy * cdy)
+            cd = safe_norm(cdx, cdy)
             w = choice_weights(
-                safe_log(det / (1.0 + cd / (params.v0[i] * tau))),
-                (det > 0).astype(det.dtype),
+                safe_log(det) - jnp.log1p(cd / (params.v0[i] * tau)),
+                jnp.where(det > 0, 0.0, -jnp.inf),
                 soft.choice,
                 axis=0,
             )
@@ -289,9 +300,13 @@ def _look_all(smass, cols, win, px, py, fov):
     return smass
 
 
-def _move(px, py, ax, ay, v_max, tau):
-    """The imagined move: the command clipped to ``v_max`` (:func:`speed_scale`), ``tau`` long."""
-    scale = speed_scale(jnp.sqrt(ax * ax + ay * ay), v_max)
+def _move(px, py, ax, ay, v_max, tau, soft=None):
+    """The imagined move: the command clipped to ``v_max`` (:func:`speed_scale`), ``tau`` long.
+
+    ``soft``: the norm by :func:`jaxmtt.planning.soft.safe_norm` (no NaN derivative at a hover).
+    """
+    speed = jnp.sqrt(ax * ax + ay * ay) if soft is None else safe_norm(ax, ay)
+    scale = speed_scale(speed, v_max)
     return px + tau * ax * scale, py + tau * ay * scale
 
 
@@ -385,7 +400,7 @@ def _q_shared(trajs, inputs, acts, scenario, *, weight: float, scan_keys=None, s
     def advance(carry, aux, yx, yy, vk, ax, ay, draw=None):
         """Move, predict, observe and collect the reward of one imagined step."""
         px, py, cov, mean, tr_om, total, smass = carry
-        px, py = _move(px, py, ax, ay, v_max, h)
+        px, py = _move(px, py, ax, ay, v_max, h, soft)
         if wcols is not None:
             smass = _look_all(smass, wcols, win, px, py, cams.fov)
             if pl.search_reward != "none":
@@ -607,7 +622,7 @@ def _q_per_agent(
     def observe(px, py, cov, omega, q, yx, yy, vk, ax, ay, draw=None):
         """Move, predict and observe: the agents' beliefs before consensus."""
         mean = matvec_sym4(cov, q)
-        px, py = _move(px, py, ax, ay, v_max, h)
+        px, py = _move(px, py, ax, ay, v_max, h, soft)
         mean = ncv_predict_mean_entries(*mean, h)
         cov = ncv_predict_cov_entries(cov, h, qa, qb, qc)
         if tracker:

@@ -52,7 +52,9 @@ class Maximum(NamedTuple):
     Attributes:
         best_v: The best velocities ``[m, 2]``.
         best_f: Their hard value.
-        seed_f: The hard value of each seed ``[S]`` (the first: the base action).
+        seed_f: The hard value of each seed ``[S]`` (the first: the base action): DE's own
+            evaluation with ``"de"``, the scoring of the iterates (whose first rows are the
+            seeds) otherwise.
     """
 
     best_v: Float[Array, "m 2"]
@@ -68,7 +70,10 @@ def _project(v: Float[Array, "... m 2"], v_max: Float[Array, " m"]) -> Float[Arr
 
 
 def anneal(pl, steps: int, dtype) -> Soft:
-    """The soft edges of every step: geometric from ``soft_edge`` to ``soft_edge_final``."""
+    """The soft edges of every step: geometric from ``soft_edge`` to ``soft_edge_final``.
+
+    One step: ``soft_edge`` (the first step's width).
+    """
     frac = jnp.arange(steps, dtype=dtype) / max(steps - 1, 1)
     ratio = (pl.soft_edge_final / pl.soft_edge) ** frac
     return Soft(edge=pl.soft_edge * ratio, choice=pl.soft_choice * ratio)

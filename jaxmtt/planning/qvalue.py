@@ -359,10 +359,10 @@ def plan_values_from_samples(
     if soft is not None:
         if reward is not None or impl != "fused":
             raise ValueError(
-                "planner.optimizer = 'gradient' or 'de+gradient' climbs the soft Q-value, the "
-                "fused kernel's with the built-in rewards (planner.reward): a custom reward "
-                "needs planner.optimizer = 'de' (allowed with the soft Q-value: impl = 'fused', "
-                "reward = None)"
+                "planner.optimizer = 'gradient' or 'de+gradient' climbs the soft Q-value, which "
+                "only the fused kernel with the built-in rewards (planner.reward) has: the soft "
+                "Q-value needs impl = 'fused' and reward = None; a custom reward needs "
+                "planner.optimizer = 'de'"
             )
         from jaxmtt.planning.fused import plan_values_fused
 

@@ -11,7 +11,7 @@ optimiser learns nothing from it. The soft Q-value (``planner.optimizer = "gradi
   ``sigmoid((fov / 2 - max(|dx|, |dy|)) / edge)`` (:func:`soft_square`): the sighting's
   information is weighted by it (1 deep inside, 1/2 on the edge, 0 far outside);
 * the base policy's "tracks within ``d0``" test by ``sigmoid((d0 - dist) / edge)``
-  (:func:`soft_within`);
+  (:func:`log_within`, in log space);
 * the base policy's argmin over ``tr(Omega)`` (and argmax over the cells' detectable mass per
   period of flight) by a softmax of ``-log tr(Omega) / choice`` (of ``log score / choice``),
   the base velocity being the weighted mean of the base velocities toward each option
@@ -59,27 +59,52 @@ def soft_square(
     return jax.nn.sigmoid((half - jnp.maximum(jnp.abs(dx), jnp.abs(dy))) / edge)
 
 
-def soft_within(dist: Float[Array, "..."], radius, edge) -> Float[Array, "..."]:
-    """The soft ``dist <= radius``: ``sigmoid((radius - dist) / edge)``."""
-    return jax.nn.sigmoid((radius - dist) / edge)
+def log_within(dist: Float[Array, "..."], radius, edge) -> Float[Array, "..."]:
+    """``log`` of the soft ``dist <= radius``, ``log sigmoid((radius - dist) / edge)``.
+
+    In log space (``jax.nn.log_sigmoid``): far outside, ``sigmoid`` underflows and the chain
+    rule through ``log(sigmoid(z))`` multiplies an overflowing ``1 / sigmoid`` by an underflowing
+    ``sigmoid'`` (NaN); ``log_sigmoid``'s derivative is bounded.
+    """
+    return jax.nn.log_sigmoid((radius - dist) / edge)
 
 
 def choice_weights(
-    log_score: Float[Array, "..."], ok: Float[Array, "..."], choice, axis: int
+    log_score: Float[Array, "..."], log_ok: Float[Array, "..."], choice, axis: int
 ) -> Float[Array, "..."]:
-    """Softmax weights of the options along ``axis``: ``ok * exp(log_score / choice)``, normalised.
+    """Softmax weights of the options along ``axis``: ``exp((log_score + log_ok) / choice)``.
 
-    ``ok`` (in ``[0, 1]``) weighs each option's eligibility; an option with ``ok = 0`` gets
-    weight 0, and where no option is eligible every weight is 0 (the hard rule's "no choice").
-    ``choice -> 0``: the one-hot of the largest ``log_score`` among the eligible options.
+    ``log_ok`` is the log of each option's soft eligibility in ``[0, 1]`` (``-inf``: not
+    eligible), e.g. :func:`log_within` of ``d0``. It is inside the temperature, so an option
+    ``m`` metres outside ``d0`` is down-weighted by about ``exp(-m / (edge choice))``, which
+    vanishes as edge and temperature shrink together (with the eligibility outside the
+    temperature, a more uncertain track outside ``d0`` would keep winning at every width).
+    Where no option is eligible every weight is 0 (the hard rule's "no choice").
+    ``choice -> 0`` with ``log_ok`` -> 0 or ``-inf``: the one-hot of the largest ``log_score``
+    among the eligible options.
     """
-    logits = jnp.where(ok > 0, log_score / choice, -jnp.inf)
+    eligible = log_ok > -jnp.inf
+    logits = jnp.where(eligible, (log_score + jnp.where(eligible, log_ok, 0.0)) / choice, -jnp.inf)
     top = jnp.max(logits, axis=axis, keepdims=True)
-    e = ok * jnp.exp(logits - jnp.where(jnp.isfinite(top), top, 0.0))
+    e = jnp.where(eligible, jnp.exp(logits - jnp.where(jnp.isfinite(top), top, 0.0)), 0.0)
     total = jnp.sum(e, axis=axis, keepdims=True)
     return e / jnp.where(total > 0, total, 1.0)
 
 
 def safe_log(x: Float[Array, "..."]) -> Float[Array, "..."]:
-    """``log x`` with ``x`` floored at the dtype's tiny (a score or trace may be 0)."""
-    return jnp.log(jnp.maximum(x, jnp.finfo(x.dtype).tiny))
+    """``log x``, and ``log tiny`` where ``x <= 0`` (a score or trace may be 0).
+
+    The double-``where`` form: the log's derivative is never evaluated at 0 (measured: the
+    ``maximum(x, tiny)`` form gave NaN gradients in the jitted soft Q-value of the map search).
+    """
+    return jnp.log(jnp.where(x > 0, x, jnp.finfo(x.dtype).tiny))
+
+
+def safe_norm(dx: Float[Array, "..."], dy: Float[Array, "..."]) -> Float[Array, "..."]:
+    """``sqrt(dx^2 + dy^2)`` whose derivative is 0, not NaN, at the origin.
+
+    The soft path's norms (a hovering command, an agent on a cell centre); its value at the
+    origin is ``sqrt(tiny)``.
+    """
+    d2 = dx * dx + dy * dy
+    return jnp.sqrt(jnp.maximum(d2, jnp.finfo(d2.dtype).tiny))
