@@ -790,7 +790,8 @@ class PlannerConfig:
     gradient_steps: int = setting(
         5,
         doc="Gradient optimiser: ascent steps per start (the defaults, 5 steps from 2 starts, "
-        "take the DE default's decision time on the lot: ``benchmarks/bench_gradient.py``).",
+        "cost 2.1-2.5x DE's default agent-by-agent turn on the lot and in the forest: "
+        "``benchmarks/bench_gradient.py``).",
         lo=1,
         hi=10_000,
     )
