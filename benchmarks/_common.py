@@ -210,10 +210,8 @@ def decision_state(scenario, warm_epochs: int = 5, options: Mapping[str, Any] | 
         ``(state, truth_pos, truth_exists)``: the :class:`jaxmtt.fleet.FleetState` and the true
         target positions and existence at that instant.
     """
-    from jaxmtt.fleet import FleetState
     from jaxmtt.planning.policies import make_policy
     from jaxmtt.sim.closed_loop import simulate, trial_key
-    from jaxmtt.types import AgentState
 
     sc = with_epochs(scenario, warm_epochs)
     key = trial_key(0, 0)
@@ -221,8 +219,15 @@ def decision_state(scenario, warm_epochs: int = 5, options: Mapping[str, Any] | 
         lambda k: simulate(k, sc, make_policy("base", sc)), key, options=options
     )
     res = sim(key)
-    tables = jax.tree.map(lambda a: a[-1], res.tables)
-    agents = AgentState(res.agent_pos[-1], res.agent_theta[-1], res.control[-1])
-    n = len(scenario.agents)
-    state = FleetState(agents, tables, jnp.zeros(n, jnp.int32), res.control[-1])
-    return state, res.truth.pos[-1], res.truth.exists[-1]
+    return state_at(res, -1), res.truth.pos[-1], res.truth.exists[-1]
+
+
+def state_at(res, epoch: int):
+    """The :class:`jaxmtt.fleet.FleetState` at the end of ``epoch`` of a trial result."""
+    from jaxmtt.fleet import FleetState
+    from jaxmtt.types import AgentState
+
+    tables = jax.tree.map(lambda a: a[epoch], res.tables)
+    agents = AgentState(res.agent_pos[epoch], res.agent_theta[epoch], res.control[epoch])
+    n = res.agent_pos.shape[1]
+    return FleetState(agents, tables, jnp.zeros(n, jnp.int32), res.control[epoch])

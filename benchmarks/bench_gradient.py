@@ -41,6 +41,7 @@ from _common import (
     metadata,
     parser,
     print_table,
+    state_at,
     stats,
     time_interleaved,
     with_epochs,
@@ -49,10 +50,9 @@ from _common import (
 
 from jaxmtt.config.toml_io import load_scenario
 from jaxmtt.experiments.stats import mean_ci95
-from jaxmtt.fleet import FleetState, fleet_params
+from jaxmtt.fleet import fleet_params
 from jaxmtt.planning.policies import agent_turn, base_policy_decide, make_policy
 from jaxmtt.sim.closed_loop import simulate, trial_key
-from jaxmtt.types import AgentState
 from jaxmtt.world.forest import forest_circles, forest_key
 
 DE_BUDGETS = (3, 10, 20)
@@ -92,9 +92,7 @@ def decision_pairs(sc, trials: int, first: int, per_state: int, count: int):
         res = run(trial_key(0, t))
         p = trial_params(sc, t)
         for e in range(first, sc.sim.epochs):
-            tables = jax.tree.map(lambda a, e=e: a[e], res.tables)
-            ag = AgentState(res.agent_pos[e], res.agent_theta[e], res.control[e])
-            st = FleetState(ag, tables, jnp.zeros(n, jnp.int32), res.control[e])
+            st = state_at(res, e)
             for j in range(per_state):
                 states.append(st)
                 params.append(p)

@@ -184,11 +184,11 @@ def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl, cells=None, soft
     layout: the chosen track's (cell's) offset picked by a one-hot sum. ``soft``
     (:class:`jaxmtt.planning.soft.Soft`): the soft choice of :func:`_soft_base_action`.
     """
-    d0 = params.d0[:, None, None]
     dx, dy = mx - px[:, None, :], my - py[:, None, :]
-    dist = jnp.sqrt(dx * dx + dy * dy)
     if soft is not None:
-        return _soft_base_action(dx, dy, dist, tr_om, valid, params, tau, pl, cells, px, py, soft)
+        return _soft_base_action(dx, dy, tr_om, valid, params, tau, pl, cells, px, py, soft)
+    d0 = params.d0[:, None, None]
+    dist = jnp.sqrt(dx * dx + dy * dy)
     if pl.search != "map":
         pick, has = choose_track(dist, tr_om, valid, d0, pl.search, axis=1)  # [n, B]
         sdx, sdy = _pick(dx, pick), _pick(dy, pick)
@@ -205,7 +205,7 @@ def _base_action(mx, my, tr_om, px, py, valid, params, tau, pl, cells=None, soft
     return base_velocity_entries(sdx, sdy, sd, has, params.v0[:, None], tau, pl.base_policy_sign)
 
 
-def _soft_base_action(dx, dy, dist, tr_om, valid, params, tau, pl, cells, px, py, soft):
+def _soft_base_action(dx, dy, tr_om, valid, params, tau, pl, cells, px, py, soft):
     """The soft base policy (:mod:`jaxmtt.planning.soft`): a weighted mean of base velocities.
 
     Track ``k`` is within ``d0`` with the soft weight ``near_k = sigmoid((d0 - d_k) / edge)``

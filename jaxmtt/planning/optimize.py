@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxmtt.models.motion import speed_scale
 from jaxmtt.planning import de
 from jaxmtt.planning.soft import Soft
 
@@ -63,10 +64,8 @@ class Maximum(NamedTuple):
 
 
 def _project(v: Float[Array, "... m 2"], v_max: Float[Array, " m"]) -> Float[Array, "... m 2"]:
-    """The nearest point of the discs ``|v_j| <= v_max_j``."""
-    speed = jnp.sqrt(jnp.sum(v * v, axis=-1))
-    scale = jnp.where(speed > v_max, v_max / jnp.where(speed > 0, speed, 1.0), 1.0)
-    return v * scale[..., None]
+    """The nearest point of the discs ``|v_j| <= v_max_j`` (the motion model's clip rule)."""
+    return v * speed_scale(jnp.sqrt(jnp.sum(v * v, axis=-1)), v_max)[..., None]
 
 
 def anneal(pl, steps: int, dtype) -> Soft:
@@ -156,8 +155,9 @@ def maximize(
         return Maximum(de.polar_to_velocity(res.best_x), res.best_f, f0[:S])
     fixed = [de.polar_to_velocity(jnp.clip(seeds, lower, upper))]
     if pl.optimizer == "de+gradient":
-        res, f0 = de.maximize_with_initial(key, hard, lower, upper, settings, seeds=seeds)
-        fixed.append(de.polar_to_velocity(res.best_x)[None])
+        res, _ = de.maximize_with_initial(key, hard, lower, upper, settings, seeds=seeds)
+        de_v = de.polar_to_velocity(res.best_x)
+        fixed.append(de_v[None])
     if extra is not None:
         fixed.append(extra)
     fixed = jnp.concatenate(fixed, axis=0)
@@ -174,6 +174,6 @@ def maximize(
     best_v, best_f = cand[best], f[best]
     if pl.optimizer == "de+gradient":
         take = best_f > res.best_f
-        best_v = jnp.where(take, best_v, de.polar_to_velocity(res.best_x))
+        best_v = jnp.where(take, best_v, de_v)
         best_f = jnp.where(take, best_f, res.best_f)
     return Maximum(best_v, best_f, f[:S])
