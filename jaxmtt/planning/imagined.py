@@ -52,6 +52,7 @@ from jaxmtt.sensors.camera import CROSS_RANGE_RATIO, RANGE_NOISE, bearing_entrie
 from jaxmtt.utils.linalg import (
     Sym2,
     Sym4,
+    axis_sum,
     full2,
     gain_step,
     mul2,
@@ -261,6 +262,20 @@ def imagined_scan(yx, yy, vis, px, py, cams, draws: ScanDraws, model: ScanModel)
     )
 
 
+def computed_once(mask: Array) -> Array:
+    """``mask``, unchanged, but computed once for all its consumers (XLA CPU).
+
+    XLA's fusion copies a cheap element-wise producer (compares, ands) into each of its
+    consumers, and a consumer that broadcasts it reads each element many times: the priority
+    gating's ``yielding [n, T, B]`` (occlusion tests of the predicted means) was recomputed for
+    every measurement of the ``[n, T, M, B]`` gate and inside the reduce over the tracks, about a
+    fifth of the tracker fidelity's Q-value. A square root is an op the fusion does not copy, so
+    its input is computed once (``optimization_barrier`` is removed by XLA CPU's pipeline). The
+    result is exact: ``sqrt(1) = 1 > 0.5``, ``sqrt(0) = 0``.
+    """
+    return jnp.sqrt(jnp.where(mask, 1.0, 0.0)) > 0.5
+
+
 def associate_lbp(ratio: Array, iterations: int) -> tuple[Array, Array]:
     r"""JPDA marginals by loopy belief propagation on the likelihood ratios ``[n, T, M, B]``.
 
@@ -275,9 +290,11 @@ def associate_lbp(ratio: Array, iterations: int) -> tuple[Array, Array]:
     """
 
     def sweep(_, nu):
+        # the sums over the middle axes as element-wise adds (axis_sum): XLA CPU's reduce over
+        # a non-minor axis ran in scalar code here (the sweep cost a third more)
         x = ratio * nu
-        mu = ratio / (1.0 + jnp.maximum(jnp.sum(x, axis=2, keepdims=True) - x, 0.0))
-        return 1.0 / (1.0 + jnp.maximum(jnp.sum(mu, axis=1, keepdims=True) - mu, 0.0))
+        mu = ratio / (1.0 + jnp.maximum(axis_sum(x, 2)[:, :, None] - x, 0.0))
+        return 1.0 / (1.0 + jnp.maximum(axis_sum(mu, 1)[:, None] - mu, 0.0))
 
     nu = jax.lax.fori_loop(0, iterations, sweep, jnp.ones_like(ratio))
     w = ratio * nu
@@ -319,7 +336,10 @@ def jpda_update_entries(cov: Sym4, mean, R: Sym2, zx, zy, beta0, beta) -> tuple[
     :math:`\bar\nu = \sum_j \beta_j \nu_j`: :math:`x^+ = x + K \bar\nu` and
     :math:`P^+ = P - K C K^T` with :math:`C = (1 - \beta_0) S - \Sigma`,
     :math:`\Sigma = \sum_j \beta_j (\nu_j - \bar\nu)(\nu_j - \bar\nu)^T + \beta_0 \bar\nu
-    \bar\nu^T` (the spread of the mixture, in the closed loop's centred form), i.e.
+    \bar\nu^T` (the spread of the mixture; the closed loop's centred form), computed as
+    :math:`\sum_j \beta_j \nu_j \nu_j^T - \bar\nu \bar\nu^T` (equal, as
+    :math:`\sum_j \beta_j = 1 - \beta_0`; one pass over the pairs: gated innovations are a few
+    standard deviations, so the float32 cancellation is far below ``S``), i.e.
     :math:`P^+ = P - P H^T D H P` with :math:`D = S^{-1} C S^{-1}`.
 
     ``cov``, ``mean``, ``R``: ``[n, T, B]``; ``zx``, ``zy``: ``[n, M, B]``; ``beta0 [n, T, B]``,
@@ -347,12 +367,13 @@ def _pda_update(cov: Sym4, mean, S: Sym2, r, nx, ny, beta0, beta) -> tuple[Sym4,
     """:func:`jpda_update_entries` on the tracks' ``S``, ``1 / det S`` and pair innovations."""
     pp = cov.pp
     Si = Sym2(S.d * r, -S.b * r, S.a * r)
-    bx = jnp.sum(beta * nx, axis=2)
-    by = jnp.sum(beta * ny, axis=2)
-    cx, cy = nx - bx[:, :, None], ny - by[:, :, None]
-    sxx = jnp.sum(beta * cx * cx, axis=2) + beta0 * bx * bx
-    sxy = jnp.sum(beta * cx * cy, axis=2) + beta0 * bx * by
-    syy = jnp.sum(beta * cy * cy, axis=2) + beta0 * by * by
+    # Sigma = sum_j beta_j nu_j nu_j^T - nu_bar nu_bar^T (as sum_j beta_j = 1 - beta_0): the
+    # five sums in one pass, none waiting for nu_bar
+    bnx, bny = beta * nx, beta * ny
+    bx, by = jnp.sum(bnx, axis=2), jnp.sum(bny, axis=2)
+    sxx = jnp.sum(bnx * nx, axis=2) - bx * bx
+    sxy = jnp.sum(bnx * ny, axis=2) - bx * by
+    syy = jnp.sum(bny * ny, axis=2) - by * by
     w = 1.0 - beta0
     Cm = Sym2(w * S.a - sxx, w * S.b - sxy, w * S.d - syy)
     D = sym_part2(mul2(mul2(full2(Si), full2(Cm)), full2(Si)))
@@ -400,7 +421,7 @@ def imagined_update(
         ox = jnp.abs(mean[0] - px[:, None]) + model.count_sigma * sx
         oy = jnp.abs(mean[1] - py[:, None]) + model.count_sigma * sy
         expected = (ox <= half) & (oy <= half) & visible_fn(mean[0], mean[1])
-        yielding = (pp.a + pp.d > model.coast_trace) | ~expected  # [n, T, B]
+        yielding = computed_once((pp.a + pp.d > model.coast_trace) | ~expected)  # [n, T, B]
         claimed = jnp.any(gated & ~yielding[:, :, None], axis=1)  # [n, M, B]
         gated = gated & ~(yielding[:, :, None] & claimed[:, None])
     p_d, p_g = model.tracker_p_d, model.p_g
