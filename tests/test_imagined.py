@@ -395,3 +395,14 @@ def test_candidates_share_the_scans_and_jit_equals_eager():
         q_values_from_samples(trajs, None, inputs, jnp.asarray(_U, jnp.float32), sc)
     with pytest.raises(ValueError, match="custom reward"):
         q_values_from_samples(trajs, keys, inputs, jnp.asarray(_U), sc, reward=lambda o, c, m: 0.0)
+
+
+@pytest.mark.jitted
+def test_computed_once_returns_the_mask_unchanged():
+    """The fusion guard of the priority gating is the identity on masks, jitted and eager, in
+    the shape it guards. Would catch: a guard that rounds (a threshold off 0.5), or that flips
+    a true entry."""
+    mask = np.asarray(jax.random.bernoulli(jax.random.PRNGKey(0), 0.3, (3, 6, 40)))
+    np.testing.assert_array_equal(np.asarray(jax.jit(imagined.computed_once)(mask)), mask)
+    with jax.disable_jit():
+        np.testing.assert_array_equal(np.asarray(imagined.computed_once(mask)), mask)
