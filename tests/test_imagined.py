@@ -406,3 +406,42 @@ def test_computed_once_returns_the_mask_unchanged():
     np.testing.assert_array_equal(np.asarray(jax.jit(imagined.computed_once)(mask)), mask)
     with jax.disable_jit():
         np.testing.assert_array_equal(np.asarray(imagined.computed_once(mask)), mask)
+
+
+@pytest.mark.parametrize("p", [25.0, 1000.0])
+def test_pda_spread_in_float32_stays_within_its_rounding_bound(p):
+    """A decisive measurement (beta_1 = 1 - 1e-4) at the gate's edge (d^2 = 13.8) re-finds a
+    track of position variance ``p`` per axis with ``R = 0.02 I``: the float32 update's ``P+``
+    equals the float64 one within the one-pass spread's rounding bound ``8 eps d^2 p / r``
+    (relative to ``P+``, whose position block is about ``R``) and stays positive definite.
+    Would catch: a cancellation worse than that order (e.g. a spread computed from
+    un-normalised weights), or a ``P+`` that loses its sign."""
+    r, d2 = 0.02, 13.8
+    P = np.diag([p, p, 1.0, 1.0])
+    P[0, 2] = P[2, 0] = P[1, 3] = P[3, 1] = 0.5
+    R = np.array([[r, 0.0], [0.0, r]])
+    s = p + r
+    z = np.array([math.sqrt(d2 * s / 2), math.sqrt(d2 * s / 2)])  # innovation on the gate
+
+    def update(dtype):
+        a = lambda v: jnp.asarray(np.asarray(v, dtype).reshape((1, 1, 1) + np.shape(v)))  # noqa: E731
+        P4 = jnp.asarray(np.asarray(P, dtype)[None, None, None])
+        cov, _ = imagined.jpda_update_entries(
+            sym4_from_dense(P4),
+            tuple(jnp.zeros((1, 1, 1), dtype) for _ in range(4)),
+            Sym2(a(R[0, 0]), a(R[0, 1]), a(R[1, 1])),
+            a(z[0]),
+            a(z[1]),
+            a(1e-4),
+            jnp.asarray(np.full((1, 1, 1, 1), 1.0 - 1e-4, dtype)),
+        )
+        return np.asarray(sym4_to_dense(cov), np.float64)[0, 0, 0]
+
+    got = update(np.float32)
+    with jax.enable_x64(True):
+        want = update(np.float64)
+    bound = 8 * np.finfo(np.float32).eps * d2 * p / r
+    rel = np.abs(got[:2, :2] - want[:2, :2]).max() / np.abs(want[:2, :2]).max()
+    assert rel <= bound, (rel, bound)
+    assert np.linalg.eigvalsh(got).min() > 0.0
+    assert np.linalg.eigvalsh(want).min() > 0.0
