@@ -73,6 +73,12 @@ _ONE_WORKER = (
     "test_integrity.py",
     "test_forest.py",
     "test_comms.py",
+    # eager modules whose first tests pay each primitive's first-shape compile: in one worker
+    # they pay it once (measured 2026-12-24, these three with test_jpda, test_search and
+    # test_scale, -n 2, alternated: 273 / 270 s split, 239 / 179 s grouped)
+    "test_qvalue.py",
+    "test_consensus.py",
+    "test_imagined.py",
 )
 
 #: Modules that share another module's worker: ``test_comms.py`` compares its closed loop with
