@@ -38,16 +38,45 @@ def _recorded(script):
     return json.loads((ROOT / "benchmarks" / "results" / f"{script}.json").read_text())
 
 
+#: Runs each script's ``--help`` as its ``__main__`` (the script's folder first on ``sys.path``,
+#: as ``python benchmarks/<script>.py`` has it) in one process, printing a JSON list of
+#: ``[script, exit code, stdout, stderr]``: one interpreter and one ``import jax`` for all
+#: the scripts, not one each (measured: 10.8 -> 2 s).
+_START = """
+import contextlib, io, json, runpy, sys
+folder, scripts = sys.argv[1], sys.argv[2:]
+sys.path.insert(0, folder)
+rows = []
+for script in scripts:
+    out, err, code = io.StringIO(), io.StringIO(), 0
+    sys.argv = [f"{folder}/{script}.py", "--help"]
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            runpy.run_path(sys.argv[0], run_name="__main__")
+        except SystemExit as e:
+            code = 0 if e.code is None else e.code
+        except BaseException as e:
+            code, _ = 1, err.write(repr(e))
+    rows.append([script, code, out.getvalue(), err.getvalue()])
+print(json.dumps(rows))
+"""
+
+
 def test_every_benchmark_script_starts():
-    for script in SCRIPTS:
-        proc = subprocess.run(
-            [sys.executable, str(ROOT / "benchmarks" / f"{script}.py"), "--help"],
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
-        assert proc.returncode == 0, (script, proc.stderr[-2000:])
-        assert "--quick" in proc.stdout and "--out" in proc.stdout, script
+    """Every script imports and prints its ``--help`` (with ``--quick`` and ``--out``). Would
+    catch: a script whose imports or argument parser broke."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _START, str(ROOT / "benchmarks"), *SCRIPTS],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = json.loads(proc.stdout)
+    assert [r[0] for r in rows] == list(SCRIPTS)
+    for script, code, out, err in rows:
+        assert code == 0, (script, err[-2000:])
+        assert "--quick" in out and "--out" in out, script
 
 
 def _run(script, tmp_path):

@@ -51,6 +51,22 @@ def cache_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("xla_cache")
 
 
+#: Runs ``jaxmtt`` once per argument (a JSON list of its arguments) in one process and prints
+#: a JSON list of ``[exit status, stderr]``: one ``import jax`` for several runs that need the
+#: same process-wide XLA flags.
+_TWO_RUNS = """
+import contextlib, io, json, sys
+from jaxmtt.cli import main
+rows = []
+for argv in sys.argv[1:]:
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(json.loads(argv))
+    rows.append([code, err.getvalue()])
+print(json.dumps(rows))
+"""
+
+
 @pytest.mark.jitted
 def test_every_backend_gives_identical_trial_files(tmp_path, cache_dir, monkeypatch):
     """Plain, 2 shards merged, vmapped batch, 2 worker processes, local Ray and a batch sharded
@@ -82,26 +98,27 @@ def test_every_backend_gives_identical_trial_files(tmp_path, cache_dir, monkeypa
     assert os.getpid() not in pids  # computed in worker processes
 
     # a vmapped batch sharded over two local devices (forced host platform); 3 trials in
-    # batches of 2, so the last batch is padded and the padding discarded
+    # batches of 2, so the last batch is padded and the padding discarded. One process (the
+    # device count is fixed when JAX starts) first refuses a batch that is not a multiple of 2
     env = _env(cache_dir, XLA_FLAGS="--xla_force_host_platform_device_count=2")
-    cmd = [sys.executable, "-m", "jaxmtt", *RUN, "--seed", "3", "--workers", "1", "--batch", "2"]
+    cmd = [*RUN, "--seed", "3", "--workers", "1", "--trials", "3"]
+    runs = [
+        json.dumps([*cmd, "--batch", "3", "--out", str(tmp_path / "dev2b")]),
+        json.dumps([*cmd, "--batch", "2", "--out", str(tmp_path / "dev2")]),
+    ]
     proc = subprocess.run(
-        [*cmd, "--trials", "3", "--out", str(tmp_path / "dev2")],
+        [sys.executable, "-c", _TWO_RUNS, *runs],
         env=env,
         capture_output=True,
         text=True,
     )
     assert proc.returncode == 0, proc.stderr
+    (bad, bad_err), (good, good_err) = json.loads(proc.stdout.splitlines()[-1])
+    assert bad == 2 and "multiple of 2" in bad_err, bad_err
+    assert good == 0, good_err
     assert _trial_bytes(tmp_path / "dev2") == {k: v for k, v in ref.items() if "00003" not in k}
     summary = json.loads((tmp_path / "dev2" / "summary.json").read_text())
     assert len(summary["machine"]["devices"]) == 2
-    bad = subprocess.run(
-        [*cmd[:-1], "3", "--trials", "3", "--out", str(tmp_path / "dev2b")],
-        env=env,
-        capture_output=True,
-        text=True,
-    )
-    assert bad.returncode == 2 and "multiple of 2" in bad.stderr
 
     pytest.importorskip("ray")  # last: without Ray only this part is skipped
     ray_out = str(tmp_path / "ray")
@@ -317,7 +334,8 @@ def test_every_command_and_option_is_documented(capsys):
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # preexec_fn forks; the child execs
 def test_ctrl_c_stops_workers_at_once_and_rerun_resumes(tmp_path, cache_dir, monkeypatch):
     out = tmp_path / "int"
-    n = 150  # 4-epoch trials of the base policy take ~0.05 s: a few seconds in all
+    n = 40  # 4-epoch trials of the base policy take ~0.05 s: about 1 s in 2 workers, while
+    # the Ctrl-C comes within 10 ms of the second file (the rerun computes the rest: ~n trials)
     args = [*RUN, "--trials", str(n), "--seed", "3"]
     args += ["--workers", "2", "--out", str(out)]
     proc = subprocess.Popen(
