@@ -29,15 +29,32 @@ import jax  # noqa: E402 - after XLA_FLAGS
 import pytest  # noqa: E402
 
 
+@pytest.fixture(scope="session")
+def shared_cache(tmp_path_factory):
+    """One compilation cache (``JAXMTT_CACHE_DIR``) for the whole session: both xdist workers
+    and every subprocess a test starts, so a trial program compiled by one module (the
+    parking lot's base policy at 4 epochs: test_experiments, test_integrity, the notebooks) is
+    loaded by the others, not compiled again. Programs are stored under keys that hold the
+    shape, the source, the XLA flags and the JAX settings (``jaxmtt.experiments.program_cache``),
+    and written atomically, so sharing changes no result."""
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent  # .../pytest-N, above the workers' popen-gwK folders
+    where = base / "xla_cache_shared"
+    where.mkdir(exist_ok=True)
+    return where
+
+
 @pytest.fixture(scope="session", autouse=True)
-def _no_cache_in_home(tmp_path_factory):
-    """Compiled programs a test stores without naming a cache go to a temporary folder, never
-    to the user's ``~/.cache/jaxmtt`` (a test that sets ``JAXMTT_CACHE_DIR`` overrides this)."""
+def _no_cache_in_home(shared_cache):
+    """Compiled programs a test stores without naming a cache go to the session's shared cache,
+    never to the user's ``~/.cache/jaxmtt`` (a test that sets ``JAXMTT_CACHE_DIR`` overrides
+    this)."""
     if "JAXMTT_CACHE_DIR" in os.environ:
         yield
         return
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("JAXMTT_CACHE_DIR", str(tmp_path_factory.mktemp("xla_cache_default")))
+        mp.setenv("JAXMTT_CACHE_DIR", str(shared_cache))
         yield
 
 

@@ -45,10 +45,11 @@ def _wait_for_trials(proc: subprocess.Popen, tdir: Path, n: int) -> None:
 
 
 @pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    # Shared by the module's subprocesses and workers. The tests use one scenario, policy and
-    # seed (the seed is compiled into the trial function), so most runs load, not compile.
-    return tmp_path_factory.mktemp("xla_cache")
+def cache_dir(shared_cache):
+    # Shared by the module's subprocesses and workers (and the session's other modules). The
+    # tests use one scenario and policy (the seed is a number, not a shape), so most runs load,
+    # not compile.
+    return shared_cache
 
 
 #: Runs ``jaxmtt`` once per argument (a JSON list of its arguments) in one process and prints

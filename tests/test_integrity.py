@@ -43,8 +43,8 @@ def _trials(root: Path) -> dict[str, bytes]:
 
 
 @pytest.fixture(scope="module")
-def template(tmp_path_factory):
-    cache = tmp_path_factory.mktemp("xla_cache")
+def template(tmp_path_factory, shared_cache):
+    cache = shared_cache  # test_experiments runs this program too (RUN: same shape)
     out = tmp_path_factory.mktemp("integrity") / "template"
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("JAXMTT_CACHE_DIR", str(cache))

@@ -27,8 +27,8 @@ def _outputs(cells) -> list:
 
 
 @pytest.fixture(scope="module")
-def nb_cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("nb_xla_cache")  # both notebooks compile the same functions
+def nb_cache(shared_cache):
+    return shared_cache  # the notebooks compile the same functions (and test_experiments's)
 
 
 @pytest.fixture
