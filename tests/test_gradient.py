@@ -72,7 +72,7 @@ def test_soft_q_tends_to_the_hard_q(x64):
     (relative 1e-9), while at the default edge (2 m) it differs: the soft path does change the
     FoV and the choice, and its limit is the planner's Q-value. Both paths, both rewards."""
     rng = np.random.default_rng(3)
-    v = jnp.asarray(_velocities(rng, 4, 1))
+    v = jnp.asarray(_velocities(rng, 3, 1))  # P = 3: the gradient test's eager shapes
     for comm_range, reward in ((200.0, "pos_cov_trace"), (22.0, "info_trace")):
         sc = make_scenario(comm_range=comm_range, reward=reward, terminal="mwtp")
         hard = np.asarray(_values(sc, None)(v))
@@ -135,39 +135,28 @@ def test_gradient_optimiser_reaches_the_projected_maximum_and_keeps_the_best_see
     settings = de.DESettings(population=8, generations=3)
     key = jax.random.PRNGKey(0)
     sc = _planner(optimizer="gradient", gradient_steps=60, gradient_lr=0.1, gradient_starts=3)
-    r = jax.jit(lambda k: optimize.maximize(k, values, lower, upper, settings, sc, seeds=seeds))(
-        key
-    )
-    short = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, gradient_steps=3))
-    r_jit = jax.jit(
-        lambda k: optimize.maximize(k, values, lower, upper, settings, short, seeds=seeds)
-    )(key)
+
+    def with_planner(**kw):
+        return dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, **kw))
+
+    short = with_planner(gradient_steps=3)
+    combined = with_planner(optimizer="de+gradient", gradient_steps=2)
+    de_only = with_planner(optimizer="de")
+
+    @jax.jit  # the four optimisations in one compiled program
+    def run(k):
+        return tuple(
+            optimize.maximize(k, values, lower, upper, settings, s, seeds=seeds)
+            for s in (sc, short, combined, de_only)
+        )
+
+    r, r_jit, both, alone = run(key)
     with jax.disable_jit():  # the optimiser's jitted and eager results agree
         r_eager = optimize.maximize(key, values, lower, upper, settings, short, seeds=seeds)
     np.testing.assert_allclose(np.asarray(r_jit.best_v), np.asarray(r_eager.best_v), atol=1e-5)
     np.testing.assert_allclose(np.asarray(r.best_v), [[5.0, 0.0], [1.0, -2.0]], atol=0.05)
     assert float(r.best_f) >= float(r.seed_f[0]) and r.seed_f.shape == (1,)
     np.testing.assert_allclose(float(r.seed_f[0]), float(values(de.polar_to_velocity(seeds))[0]))
-    both = optimize.maximize(
-        key,
-        values,
-        lower,
-        upper,
-        settings,
-        dataclasses.replace(
-            sc, planner=dataclasses.replace(sc.planner, optimizer="de+gradient", gradient_steps=2)
-        ),
-        seeds=seeds,
-    )
-    alone = optimize.maximize(
-        key,
-        values,
-        lower,
-        upper,
-        settings,
-        dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, optimizer="de")),
-        seeds=seeds,
-    )
     assert float(both.best_f) >= float(alone.best_f)
 
 

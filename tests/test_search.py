@@ -320,22 +320,37 @@ def test_soft_q_of_the_map_search_tends_to_the_hard_q_and_has_its_gradient(x64, 
     inputs, _ = _inputs(sc, _rng_map(6))
     trajs = jnp.asarray(_trajs(sc))
 
-    @jax.jit
-    def f(u, edge, choice):
-        soft = None if edge is None else Soft(edge, choice)
+    def q(u, soft=None):
         return q_values_from_samples(trajs, None, inputs, u, sc, soft=soft)
+
+    def hard(u):  # test_search_term_matches_numpy's compiled program (same scenario, shapes)
+        return _Q(trajs, None, inputs, u, scenario=sc, impl="fused")
+
+    # ONE compiled soft program serves every soft evaluation: the value (per candidate, the
+    # aux output) and the reverse-mode gradient of its sum, at any edge and temperature
+    # (a jitted soft value plus jax.grad of it outside jit: two soft programs, the grad's
+    # halves compiled separately; measured 2026-12-24, one process each: 39 s against 30 s)
+    @jax.jit
+    def soft_value_and_grad(u, edge, choice):
+        def total(x):
+            values = q(x, Soft(edge, choice))
+            return jnp.sum(values), values
+
+        (_, values), g = jax.value_and_grad(total, has_aux=True)(u)
+        return values, g
 
     u = jnp.asarray(U) + 0.3  # off the hover point (a zero velocity has no heading)
     tiny = jnp.asarray(1e-7)
     np.testing.assert_allclose(
-        np.asarray(f(u, tiny, tiny)), np.asarray(f(u, None, None)), rtol=1e-9
+        np.asarray(soft_value_and_grad(u, tiny, tiny)[0]), np.asarray(hard(u)), rtol=1e-9
     )
     edge, choice = jnp.asarray(1.0), jnp.asarray(0.3)
-    g = jax.grad(lambda x: jnp.sum(f(x, edge, choice)))(u)
+    g = soft_value_and_grad(u, edge, choice)[1]
     assert np.all(np.isfinite(np.asarray(g)))
     d = jnp.asarray(np.random.default_rng(2).normal(size=u.shape))
     h = 1e-5
-    fd = (f(u + h * d, edge, choice) - f(u - h * d, edge, choice)) / (2 * h)
+    plus, minus = (soft_value_and_grad(u + s * h * d, edge, choice)[0] for s in (1, -1))
+    fd = (plus - minus) / (2 * h)
     np.testing.assert_allclose(
         np.asarray(jnp.sum(g * d, axis=(1, 2))), np.asarray(fd), rtol=1e-5, atol=1e-6
     )
@@ -378,8 +393,9 @@ def test_zero_mass_gives_todays_q_bit_for_bit(x64, impl):
 @pytest.mark.jitted
 def test_agent_with_an_empty_picture_flies_toward_the_mass():
     """The base policy (map search) and the agent-by-agent planner (search term) both head to
-    the one cell that holds mass when the agent has no track."""
-    sc = _with_map(search="map", search_reward="gospa")
+    the one cell that holds mass when the agent has no track (4 samples: with no track the
+    sampled targets play no part)."""
+    sc = _with_map(search="map", search_reward="gospa", samples=4)
     params = fleet_params(sc)
     state = initial_state(sc)
     mass = jnp.zeros((3, GY, GX)).at[:, 8, 12].set(1.0)  # cell centre (85, 65)
