@@ -100,12 +100,18 @@ def test_occluded_targets_produce_no_measurement():
     vis = ~occluded_batch(occ, targets)
     np.testing.assert_array_equal(vis, [False, True])
     cam = CameraParams(jnp.float32(30.0), jnp.float32(0.1), jnp.float32(2.0))
-    for k in range(4):
-        _, from_t, src = measure(
-            jax.random.PRNGKey(k), jnp.array([20.0, 40.0]), targets, vis, cam, p_d=1.0, max_meas=4
-        )
-        assert 0 not in np.asarray(src)[np.asarray(from_t)]
-        assert 1 in np.asarray(src)[np.asarray(from_t)]
+    sensor = jnp.array([20.0, 40.0])
+
+    def scan(k):  # which slots hold target measurements, and their targets
+        return measure(jax.random.PRNGKey(k), sensor, targets, vis, cam, p_d=1.0, max_meas=4)[1:]
+
+    # the scans of 4 keys as one compiled, vmapped program (the draws of 4 eager calls, without
+    # a first-shape compile of every primitive of the camera model)
+    with jax.disable_jit(False):
+        from_ts, srcs = (np.asarray(a) for a in jax.jit(jax.vmap(scan))(jnp.arange(4)))
+    for from_t, src in zip(from_ts, srcs, strict=True):
+        assert 0 not in src[from_t]
+        assert 1 in src[from_t]
 
 
 @pytest.mark.jitted

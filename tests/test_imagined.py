@@ -143,11 +143,13 @@ def test_exact_marginals_match_enumeration_and_lbp_is_close_on_weak_coupling():
         w0, w = np_exact(ratio[0, :, :, k])
         np.testing.assert_allclose(np.asarray(b0)[0, :, k], w0, rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(np.asarray(b)[0, :, :, k], w, rtol=1e-4, atol=1e-6)
-    # one measurement per track, far apart (no shared measurement): LBP is exact
-    diag = np.zeros((1, 2, 3, 1))
-    diag[0, 0, 0, 0], diag[0, 1, 2, 0] = 40.0, 7.0
+    # one measurement per track, far apart (no shared measurement): LBP is exact (the problem
+    # in each of 6 batch members: the shape of test_lbp_matches_numpy_loop, compiled once)
+    diag = np.zeros((1, 2, 3, 6))
+    diag[0, 0, 0], diag[0, 1, 2] = 40.0, 7.0
     lb0, _ = imagined.associate_lbp(jnp.asarray(diag, jnp.float32), 5)
-    np.testing.assert_allclose(np.asarray(lb0)[0, :, 0], [1 / 41, 1 / 8], rtol=1e-6)
+    for k in range(6):
+        np.testing.assert_allclose(np.asarray(lb0)[0, :, k], [1 / 41, 1 / 8], rtol=1e-6)
 
 
 def _random_tracks(rng, shape):
@@ -159,9 +161,11 @@ def _random_tracks(rng, shape):
 
 
 def test_pda_update_matches_mixture_moments(x64):
-    """The combined-innovation update equals the moments of the hypotheses' mixture."""
+    """The combined-innovation update equals the moments of the hypotheses' mixture (2 agents,
+    2 tracks, 3 measurements, 6 batch members: the shapes of test_imagined_update_matches_numpy_
+    loop, whose update then runs on compiled primitives)."""
     rng = np.random.default_rng(3)
-    n, T, M, B = 1, 2, 3, 4
+    n, T, M, B = 2, 2, 3, 6
     x, P = _random_tracks(rng, (n, T, B))
     R = np.broadcast_to(np.array([[0.8, 0.2], [0.2, 0.5]]), (n, T, B, 2, 2))
     z = rng.normal(size=(n, M, B, 2)) * 2.0
@@ -177,13 +181,12 @@ def test_pda_update_matches_mixture_moments(x64):
     )
     got_P = np.asarray(sym4_to_dense(cov))
     got_x = np.stack([np.asarray(m) for m in mean], axis=-1)
-    for t in range(T):
-        for b in range(B):
-            wx, wP = np_pda_update(
-                x[0, t, b], P[0, t, b], R[0, t, b], z[0, :, b], beta[0, t, b, 0], beta[0, t, b, 1:]
-            )
-            np.testing.assert_allclose(got_x[0, t, b], wx, rtol=1e-9, atol=1e-9)
-            np.testing.assert_allclose(got_P[0, t, b], wP, rtol=1e-9, atol=1e-9)
+    for i, t, b in itertools.product(range(n), range(T), range(B)):
+        wx, wP = np_pda_update(
+            x[i, t, b], P[i, t, b], R[i, t, b], z[i, :, b], beta[i, t, b, 0], beta[i, t, b, 1:]
+        )
+        np.testing.assert_allclose(got_x[i, t, b], wx, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(got_P[i, t, b], wP, rtol=1e-9, atol=1e-9)
 
 
 @pytest.mark.parametrize("association", ["lbp", "exact"])
@@ -367,8 +370,9 @@ def test_perfect_scans_give_the_information_fidelity(comm_range, x64):
 @pytest.mark.jitted
 def test_candidates_share_the_scans_and_jit_equals_eager():
     """Common random numbers: identical candidates get identical values, a candidate's value
-    does not depend on the rest of the population, other scan keys change it (p_d = 0.8,
-    clutter); the compiled call equals the eager one."""
+    does not depend on the rest of the population (nor on its place in it: candidate 2 first in
+    a population of other candidates, the same shape, so one compile), other scan keys change
+    it (p_d = 0.8, clutter); the compiled call equals the eager one."""
     sc = _scenario(
         "tracker",
         samples=3,
@@ -382,8 +386,11 @@ def test_candidates_share_the_scans_and_jit_equals_eager():
     f = jax.jit(lambda k, u: q_values_from_samples(trajs, k, inputs, u, sc))
     q = np.asarray(f(keys, jnp.asarray(_U, jnp.float32)))
     assert q[1] == q[3]
-    q_alone = np.asarray(f(keys, jnp.asarray(_U[2:3], jnp.float32)))
-    np.testing.assert_allclose(q_alone[0], q[2], rtol=1e-6)
+    rest = np.array([[[1.0, 1.0], [-2.0, 0.0], [0.0, 3.0]], [[-4.0, 0.0], [0.0, 0.0], [1.0, -1.0]]])
+    others = np.concatenate([_U[2:3], rest, -rest[:1]])  # candidate 2, then 3 others
+    q_others = np.asarray(f(keys, jnp.asarray(others, jnp.float32)))
+    np.testing.assert_allclose(q_others[0], q[2], rtol=1e-6)
+    assert not np.any(np.isclose(q_others[1:, None], q[None], rtol=1e-4))  # they are others
     other = jax.random.split(jax.random.PRNGKey(7), sc.planner.samples)
     assert not np.allclose(np.asarray(f(other, jnp.asarray(_U, jnp.float32))), q, rtol=1e-4)
     with jax.disable_jit():

@@ -1,6 +1,7 @@
 """Rollout policies: improvement over the base policy, jit equality, one compile per trial."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +25,61 @@ def _small(sc, **planner):
     kw = dict(samples=8, horizon=2, population=8, generations=3, all_at_once_population_per_dim=4)
     kw.update(planner)
     return dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, **kw))
+
+
+#: The planner of the tests that share the independent scheme's programs (below): MCR with 4
+#: samples and 2 DE generations, NBO with 2 candidates per dimension and 10 generations.
+_SHARED = dict(samples=4, generations=2, nbo_population_per_dim=2, nbo_generations=10)
+
+
+@functools.cache
+def _independent_programs(sc):
+    """The independent (MCR dec-POMDP) policy and the all-at-once optimisation with the agent
+    index traced, each compiled once for the tests of ``sc`` that run them."""
+    return jax.jit(make_policy("independent", sc)), jax.jit(all_at_once_decide(sc).optimise)
+
+
+@functools.cache
+def _jit_base(sc):
+    """The base policy of ``sc``, compiled once for the tests that run it."""
+    return jax.jit(base_policy_decide(sc))
+
+
+@functools.cache
+def _turns_program(sc):
+    """Algorithm 1 on a decision, compiled once (``key, state, params`` as arguments): the base
+    actions, ``optimise_agents``'s ``(u, q_before, q_after)`` and, for the whole fleet
+    (``local_agents = 0``), every turn's Q recomputed from agent ``k``'s own belief and samples
+    (the same keys) for three joint actions ``[n, 3]``: agents ``< k`` at their new velocities
+    and agents ``>= k`` at base (``before``), agents ``<= k`` at their new velocities
+    (``after``), and every agent at base."""
+    from jaxmtt.planning.policies import agent_belief, agent_window
+    from jaxmtt.planning.qvalue import PlanInputs, draw_samples, q_values_from_samples
+
+    @jax.jit
+    def run(key, state, params):
+        base_u = base_policy_decide(sc)(None, state, params)
+        u, q_before, q_after = optimise_agents(key, state, params, sc, base_u)
+        if sc.planner.local_agents:
+            return base_u, u, q_before, q_after, None
+        n = state.agents.pos.shape[0]
+
+        def q_of(k, joint_actions):  # agent k's Q, on its belief and its turn's samples
+            k_samples = jax.random.split(jax.random.fold_in(key, k))[0]
+            belief = agent_belief(state, sc, k)
+            window = agent_window(state, params, sc, k, state.agents.pos[k][None])
+            trajs, scan_keys = draw_samples(k_samples, belief, sc)
+            inputs = PlanInputs(belief, state.agents.pos, params, window)
+            return q_values_from_samples(trajs, scan_keys, inputs, joint_actions, sc)
+
+        first = jnp.arange(n)[None, :, None]  # agent index
+        turns = jnp.arange(n)[:, None, None]  # turn k
+        before = jnp.where(first < turns, u, base_u)  # [k, n, 2]: agents < k moved
+        after = jnp.where(first <= turns, u, base_u)
+        q = [q_of(k, jnp.stack([before[k], after[k], base_u])) for k in range(n)]
+        return base_u, u, q_before, q_after, jnp.stack(q)
+
+    return run
 
 
 @pytest.fixture(scope="module")
@@ -51,16 +107,15 @@ def test_policy_names():
 @pytest.mark.jitted
 @pytest.mark.parametrize("local", [0, 2])  # the whole fleet, and a local fleet of 2 of the 3
 def test_agent_by_agent_steps_never_lower_q(decision_state, local):
+    """Every turn keeps at least the Q before it, within v_max, and DE improves on the base
+    policy somewhere. (The whole fleet's program, key 1, is also the one that
+    ``test_agent_by_agent_turn_sees_the_earlier_agents_choices`` checks: one compile.)"""
     sc, state, params = decision_state
     sc = _small(sc, population=8, generations=4, local_agents=local)
-
-    @jax.jit
-    def run(key):
-        base_u = base_policy_decide(sc)(None, state, params)
-        return (base_u, *optimise_agents(key, state, params, sc, base_u))
+    run = _turns_program(sc)
 
     for k in range(2):
-        base_u, u, q_before, q_after = run(jax.random.PRNGKey(k))
+        base_u, u, q_before, q_after, _ = run(jax.random.PRNGKey(k), state, params)
         assert np.all(np.asarray(q_after) >= np.asarray(q_before) - 1e-4 * np.abs(q_before))
         assert np.all(np.linalg.norm(np.asarray(u), axis=-1) <= np.asarray(params.v_max) + 1e-4)
     # DE does find something better than the base policy in at least one agent's turn
@@ -87,12 +142,14 @@ def test_gradient_planner_never_below_its_seeds(decision_state):
 
 @pytest.mark.jitted
 def test_all_at_once_not_below_base(decision_state):
+    """The all-at-once optimisation (agent 0's belief, the index traced: the program that
+    ``test_independent_agent_plans_on_its_own_table_and_flies_its_own_part`` runs) keeps at
+    least the base policy's Q."""
     sc, state, params = decision_state
-    sc = _small(sc)
-    decide = all_at_once_decide(sc)
-    opt = jax.jit(decide.optimise)
+    sc = _small(sc, **_SHARED)
+    opt = _independent_programs(sc)[1]
     for k in range(2):
-        u, q_base, q_best = opt(jax.random.PRNGKey(k), state, params)
+        u, q_base, q_best = opt(jax.random.PRNGKey(k), state, params, jnp.int32(0))
         assert float(q_best) >= float(q_base) - 1e-4 * abs(float(q_base))
 
 
@@ -117,14 +174,16 @@ def _assert_jit_equals_eager(decide, state, params, seed=3):
 
 @pytest.mark.jitted
 def test_nbo_and_dec_pomdp_policies_decide(decision_state):
-    """The three NBO schemes and the MCR dec-POMDP scheme, compiled in one program: velocities
+    """The three NBO schemes, compiled in one program, and the MCR dec-POMDP scheme (the program
+    of ``test_independent_agent_plans_on_its_own_table_and_flies_its_own_part``): velocities
     within ``v_max`` that differ from the base policy's. (The planner's jitted-vs-eager check is
     greedy's, below; the NBO objective itself is checked eagerly in ``tests/test_nbo.py``.)"""
     sc, state, params = decision_state
-    sc = _small(sc, nbo_population_per_dim=2, nbo_generations=10)
+    sc = _small(sc, **_SHARED)
     names = ("independent", "nbo-agent-by-agent", "nbo-all-at-once", "nbo-independent")
-    decide = jax.jit(lambda k: tuple(make_policy(n, sc)(k, state, params) for n in names))
-    outs = decide(jax.random.PRNGKey(0))
+    nbo = jax.jit(lambda k, s, p: tuple(make_policy(n, sc)(k, s, p) for n in names[1:]))
+    key = jax.random.PRNGKey(0)
+    outs = (_independent_programs(sc)[0](key, state, params), *nbo(key, state, params))
     base = np.asarray(base_policy_decide(sc)(None, state, params))
     v_max = np.asarray(params.v_max)
     for name, u in zip(names, outs, strict=True):
@@ -189,7 +248,7 @@ def test_base_policy_moves_whenever_a_track_exists_that_nobody_sees(search):
     params = fleet_params(sc)
     # a coasting track in the far corner, beyond every agent's d0 (about 28-35 m)
     st = _lone_track_state(sc, (95.0, 75.0))
-    u = np.asarray(jax.jit(base_policy_decide(sc))(None, st, params))
+    u = np.asarray(_jit_base(sc)(None, st, params))
     speeds = np.linalg.norm(u, axis=1)
     if search == "uncertain":
         assert np.all(speeds > 4.9)  # every agent flies (at v0) toward it
@@ -327,7 +386,7 @@ def test_lawnmower_coverage_only_for_agents_without_tracks():
     status = np.asarray(st.tables.status).copy()
     status[2] = 0  # agent 2 holds no track at all
     st = st._replace(tables=st.tables._replace(status=jnp.asarray(status)))
-    u_hover = np.asarray(jax.jit(base_policy_decide(sc))(None, st, params))
+    u_hover = np.asarray(_jit_base(sc)(None, st, params))
     u_lawn = np.asarray(jax.jit(base_policy_decide(lawn))(None, st, params))
     np.testing.assert_allclose(u_lawn[:2], u_hover[:2], atol=1e-6)
     assert np.all(np.linalg.norm(u_lawn[:2], axis=1) > 4.9)  # toward the track
@@ -384,13 +443,12 @@ def test_independent_agent_plans_on_its_own_table_and_flies_its_own_part(decisio
     from jaxmtt.tracks.management import empty_table
 
     sc, state, params = decision_state
-    sc = _small(sc, samples=4, generations=2)
+    sc = _small(sc, **_SHARED)
     n = state.agents.pos.shape[0]
     T, W = state.tables.status.shape[1], state.tables.history.shape[-1]
     blank = empty_table(T, W)
     emptied = state._replace(tables=jax.tree.map(lambda a, b: a.at[1].set(b), state.tables, blank))
-    decide = jax.jit(make_policy("independent", sc))
-    joint = jax.jit(all_at_once_decide(sc).optimise)
+    decide, joint = _independent_programs(sc)
     key = jax.random.PRNGKey(2)
     u = np.asarray(decide(key, state, params))
     u_emptied = np.asarray(decide(key, emptied, params))
@@ -412,36 +470,13 @@ def test_agent_by_agent_turn_sees_the_earlier_agents_choices(decision_state):
     and ``q_after[k]`` are recomputed from agent ``k``'s own belief and samples (the same keys);
     the Q of the joint action with the earlier agents at base instead differs, so a turn that
     ignored the intents before it would fail the check."""
-    from jaxmtt.planning.policies import agent_belief, agent_window
-    from jaxmtt.planning.qvalue import PlanInputs, draw_samples, q_values_from_samples
-
     sc, state, params = decision_state
-    sc = _small(sc, population=8, generations=3)
+    sc = _small(sc, population=8, generations=4)
     assert sc.planner.local_agents == 0
-    n = state.agents.pos.shape[0]
+    # the program of test_agent_by_agent_steps_never_lower_q[0] (one compile for both)
+    run = _turns_program(sc)
     key = jax.random.PRNGKey(1)
-
-    @jax.jit
-    def run():
-        base_u = base_policy_decide(sc)(None, state, params)
-        u, q_before, q_after = optimise_agents(key, state, params, sc, base_u)
-
-        def q_of(k, joint_actions):  # agent k's Q, on its belief and its turn's samples
-            k_samples = jax.random.split(jax.random.fold_in(key, k))[0]
-            belief = agent_belief(state, sc, k)
-            window = agent_window(state, params, sc, k, state.agents.pos[k][None])
-            trajs, scan_keys = draw_samples(k_samples, belief, sc)
-            inputs = PlanInputs(belief, state.agents.pos, params, window)
-            return q_values_from_samples(trajs, scan_keys, inputs, joint_actions, sc)
-
-        first = jnp.arange(n)[None, :, None]  # agent index
-        turns = jnp.arange(n)[:, None, None]  # turn k
-        before = jnp.where(first < turns, u, base_u)  # [k, n, 2]: agents < k moved
-        after = jnp.where(first <= turns, u, base_u)
-        q = [q_of(k, jnp.stack([before[k], after[k], base_u])) for k in range(n)]
-        return base_u, u, q_before, q_after, jnp.stack(q)
-
-    base_u, u, q_before, q_after, q = (np.asarray(a) for a in run())
+    base_u, u, q_before, q_after, q = (np.asarray(a) for a in run(key, state, params))
     assert not np.allclose(u[0], base_u[0], atol=1e-3)  # agent 0 did change its action
     np.testing.assert_allclose(q_before, q[:, 0], rtol=1e-4)
     np.testing.assert_allclose(q_after, q[:, 1], rtol=1e-4)

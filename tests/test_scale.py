@@ -99,11 +99,11 @@ def test_capped_consensus_is_the_uncapped_one_on_the_capped_graph():
         consensus(fleet, full, iterations=1, gate=GATE, max_neighbours=-1)
 
 
-def _scan(max_meas, pack, p_d=1.0, key=5):
+def _measure(key, max_meas, pack, p_d):
     cam = CameraParams(fov=jnp.float32(40.0), alpha=jnp.float32(0.1), r0=jnp.float32(2.0))
     targets = jnp.asarray(np.random.default_rng(3).uniform(-15, 15, (10, 2)), jnp.float32)
     scan, from_target, source = measure(
-        jax.random.PRNGKey(key),
+        key,
         jnp.zeros(2, jnp.float32),
         targets,
         jnp.ones(10, bool),
@@ -112,7 +112,19 @@ def _scan(max_meas, pack, p_d=1.0, key=5):
         max_meas=max_meas,
         pack=pack,
     )
-    return np.asarray(scan.z), np.asarray(scan.valid), np.asarray(source)
+    return scan.z, scan.valid, source
+
+
+def _scan(max_meas, pack, p_d=1.0, key=5):
+    return tuple(np.asarray(a) for a in _measure(jax.random.PRNGKey(key), max_meas, pack, p_d))
+
+
+def _packed_sources(keys):
+    """``_scan(4, pack=True, key=k)``'s sources for every ``k`` of ``keys``, stacked: one
+    compiled, vmapped program of the same draws (200 eager calls cost 5 times as much)."""
+    fn = jax.jit(jax.vmap(lambda k: _measure(jax.random.PRNGKey(k), 4, True, 1.0)[2]))
+    with jax.disable_jit(False):
+        return np.asarray(fn(jnp.asarray(keys)))
 
 
 def test_a_packed_scan_keeps_a_random_subset_and_equals_the_full_scan_when_they_fit():
@@ -128,8 +140,8 @@ def test_a_packed_scan_keeps_a_random_subset_and_equals_the_full_scan_when_they_
     # which 4 survive is random, not the lowest target indices: over 200 scans every target
     # is kept about 4/10 of the time (binomial, 3.5 sigma band)
     kept = np.zeros(10)
-    for key in range(200):
-        kept[_scan(4, pack=True, key=key)[2]] += 1
+    for src_k in _packed_sources(np.arange(200)):
+        kept[src_k] += 1
     assert np.all(np.abs(kept / 200 - 0.4) < 3.5 * np.sqrt(0.4 * 0.6 / 200)), kept
     # with misses the packed scan holds the same detections as the slot-per-target scan
     _, v, s = _scan(12, pack=False, p_d=0.6)
