@@ -252,10 +252,20 @@ def test_greedy_shortcut_matches_scipy_and_is_exercised():
         _check_solution(costs[b], rows[b], cols[b], out[b], rtol=1e-4)
 
 
+#: the compiled solvers of the full problem and of its embedded part, shared by the seeds (same
+#: shapes; the part's indices are arguments)
+_SOLVE_FULL = jax.jit(lambda c, r, q: linear_assignment(c, r, q, tolerance=1e-3))
+_SOLVE_PART = jax.jit(
+    lambda c, r, q, ri, ci: linear_assignment(c, r, q, tolerance=1e-3, embed=(ri, ci, 24, 24))
+)
+
+
+@pytest.mark.jitted
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_embedded_problem_equals_the_larger_problem(seed):
     """``embed``: a part of a larger problem (whose other rows and columns are invalid) gives
-    the larger problem's assignment, also when its greedy picks conflict (the auction runs)."""
+    the larger problem's assignment, also when its greedy picks conflict (the auction runs).
+    Compiled, as the tracker runs it (eagerly, the 24 x 24 auction's ops compile one by one)."""
     rng = np.random.default_rng(seed)
     n_full, k = 24, 8
     rows_ix = np.sort(rng.choice(n_full, k, replace=False)).astype(np.int32)
@@ -269,12 +279,9 @@ def test_embedded_problem_equals_the_larger_problem(seed):
     frv = np.zeros(n_full, bool)
     fcv = np.zeros(n_full, bool)
     frv[rows_ix], fcv[cols_ix] = rv, cv
-    ref = jax.jit(lambda c, r, q: linear_assignment(c, r, q, tolerance=1e-3))(full, frv, fcv)
-    emb = jax.jit(
-        lambda c, r, q: linear_assignment(
-            c, r, q, tolerance=1e-3, embed=(jnp.asarray(rows_ix), jnp.asarray(cols_ix), 24, 24)
-        )
-    )(part, rv, cv)
+    assert n_full == 24  # the solvers' static size
+    ref = _SOLVE_FULL(full, frv, fcv)
+    emb = _SOLVE_PART(part, rv, cv, jnp.asarray(rows_ix), jnp.asarray(cols_ix))
     to_part = {int(c): j for j, c in enumerate(cols_ix)}
     expect = [to_part[int(c)] if c >= 0 else -1 for c in np.asarray(ref)[rows_ix]]
     np.testing.assert_array_equal(np.asarray(emb), expect)

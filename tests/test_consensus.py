@@ -8,6 +8,7 @@ the call site (:func:`run_consensus`); tests that need many iterations run compi
 
 from __future__ import annotations
 
+import inspect
 from functools import partial
 
 import jax
@@ -23,23 +24,33 @@ from jaxmtt.consensus import (
     degrees,
     proximity_graph,
 )
+from jaxmtt.fleet import on_active_slots, slot_tiers
 from jaxmtt.types import CONFIRMED, EMPTY, TENTATIVE, TrackTable
 
 T_CAP = 4
 WINDOW = 5
 GATE = 9.21  # chi-square 99 %, 2 dof
 
-_consensus_jit = jax.jit(
-    consensus, static_argnames=("iterations", "weights", "share", "tentative_blocks_adoption")
-)
+_STATIC = ("iterations", "weights", "share", "tentative_blocks_adoption")
+_consensus_jit = jax.jit(consensus, static_argnames=_STATIC)
+#: the library's defaults of the static arguments, filled in by :func:`run_consensus`: ``jit``
+#: keys its cache on the keywords as passed, so ``weights`` omitted and ``weights="paper"`` would
+#: be two compilations of one program
+_STATIC_DEFAULTS = {
+    k: p.default
+    for k, p in inspect.signature(consensus).parameters.items()
+    if k in _STATIC and p.default is not inspect.Parameter.empty
+}
 
 
 def run_consensus(fleet, adj, **kwargs):
     """``consensus`` compiled at the call site, also inside the eager tests: the library has
     no eager-mode path of its own, and an eagerly executed *batched* ``lax.while_loop`` (the
-    auction, vmapped over agents) is recompiled at every call (~15 s a test)."""
+    auction, vmapped over agents) is recompiled at every call (~15 s a test). The static
+    arguments left out take the library's defaults explicitly, so that equal settings share
+    one compiled program across the tests (all n = 3 agents, T = 4 slots)."""
     with jax.disable_jit(False):
-        return _consensus_jit(fleet, adj, **kwargs)
+        return _consensus_jit(fleet, adj, **{**_STATIC_DEFAULTS, **kwargs})
 
 
 # --------------------------------------------------------------------------------------------
@@ -576,7 +587,9 @@ def test_jit_matches_unjitted():
     )
     a = jnp.asarray(np_adj([(0, 1), (1, 2)], 3))
     kwargs = dict(iterations=1, weights="metropolis", gate=GATE)
-    compiled = jax.jit(partial(consensus, **kwargs))(fleet, a)
+    # the program of test_two_holders_give_one_adopted_copy_with_renormalised_average (same
+    # shapes and static arguments): compiled once per session
+    compiled = run_consensus(fleet, a, **kwargs)
     with jax.disable_jit():
         eager = consensus(fleet, a, **kwargs)
     for name in TrackTable._fields:
@@ -659,27 +672,39 @@ def _big_fleet(rng, n, t_cap, occupied, n_targets=40):
 _ACTIVE_RUN = partial(
     consensus, iterations=3, weights="metropolis", gate=GATE, tentative_blocks_adoption=True
 )
-#: one compiled whole-table consensus shared by both cases (same shapes)
+#: one compiled whole-table consensus and one compiled active-slots consensus, each shared by
+#: both cases (same shapes; the adjacency is an argument, not a closure constant)
 _WHOLE_TABLE = jax.jit(lambda t, adj: _ACTIVE_RUN(t, adj))
+_ON_ACTIVE_SLOTS = jax.jit(
+    lambda t, adj: on_active_slots(lambda x, slots: _ACTIVE_RUN(x, adj, slots=slots), t)
+)
 
 
 @pytest.mark.jitted
-@pytest.mark.parametrize("occupied", [(5, 9, 12, 3, 8, 10), (30, 31, 25, 31, 2, 20)])
-def test_consensus_on_active_slots_equals_whole_table_bit_for_bit(occupied):
+@pytest.mark.parametrize(
+    ("occupied", "tier"),
+    [((5, 9, 12, 3), 0), ((30, 31, 25, 31), 1)],
+    ids=["first-size", "next-size"],
+)
+def test_consensus_on_active_slots_equals_whole_table_bit_for_bit(occupied, tier):
     """``fleet.on_active_slots``: the consensus on the occupied + first EMPTY slots of a
     96-slot table, written back, is the consensus of the whole table; with tables near a size
-    (second case) adoptions need more slots and the next size runs."""
-    from jaxmtt.fleet import on_active_slots, slot_tiers
-
-    assert slot_tiers(96)
+    (second case) adoptions need more slots and the next size runs (``tier``: the size that
+    runs, from the tables after the step). Four agents, one link missing: the second case's
+    three iterations cost seconds of run time per agent at XLA level 0."""
+    tiers = slot_tiers(96)
+    assert len(tiers) >= 2
     rng = np.random.default_rng(7)
     n = len(occupied)
     tables = _big_fleet(rng, n, 96, occupied)
     adj = jnp.asarray(np.ones((n, n), bool) & ~np.eye(n, dtype=bool))
-    adj = adj.at[0, 5].set(False).at[5, 0].set(False)
+    adj = adj.at[0, n - 1].set(False).at[n - 1, 0].set(False)
     whole = _WHOLE_TABLE(tables, adj)
-    active = jax.jit(
-        lambda t, a: on_active_slots(lambda x, slots: _ACTIVE_RUN(x, a, slots=slots), t)
-    )(tables, adj)
+    active = _ON_ACTIVE_SLOTS(tables, adj)
     for a, b in zip(active, whole, strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # the first size fits the tables before the step; a size of k slots keeps an EMPTY slot
+    # after it iff fewer than k are occupied then, so the sizes run up to number `tier`
+    assert max(occupied) < tiers[0]
+    after = int(np.max(np.sum(np.asarray(whole.status) != EMPTY, axis=-1)))
+    assert sum(after >= k for k in tiers) == tier, after

@@ -617,11 +617,13 @@ if __name__ == "__main__":  # regenerate the numbers of docs/jpda.md
             print(key, "mean {:.2e}  worst {:.3f}  frac>0.05 {:.4f}".format(*val))
 
 
+@pytest.mark.jitted
 def test_lbp_on_active_rows_equals_every_row():
     """``max_rows``: the sweeps of the rows with a gated measurement only give the same beliefs
     (to float32 rounding: XLA may order a reduction differently in another shape), also with
     more active rows than ``max_rows`` (all rows then) and under vmap over agents; the idle
-    rows' beliefs are exactly ``(1, 0, ..., 0)``."""
+    rows' beliefs are exactly ``(1, 0, ..., 0)``. Compiled, as the tracker runs it (eagerly,
+    the 20 sweeps of 96-row tables cost ~10 s of per-primitive compilation)."""
     rng = np.random.default_rng(1)
     t_cap, m = 96, 16
     lws = []

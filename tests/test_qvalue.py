@@ -418,16 +418,19 @@ def test_mwtp_matches_hand_computation():
 def test_both_rewards_prefer_seeing_the_uncertain_target(x64, reward):
     # an uncertain track straight ahead of agent 0: flying to it must score higher than flying
     # away, for both reward signs (Q is maximised; pos_cov_trace is minus a cost)
+    # The shapes of the comparisons above (4 belief slots, 3 candidates), whose eager programs
+    # this reuses: one valid track; the 3 invalid slots sit far from everything, certain.
     sc = make_scenario(reward=reward, comm_range=200.0)
-    mean = np.array([[25.0, 0.0, 0.0, 0.0]])
-    cov = np.diag([30.0, 30.0, 1.0, 1.0])[None]
-    belief = Belief(jnp.asarray(mean), jnp.asarray(cov), jnp.asarray([True]))
+    mean = np.array([[25.0, 0.0, 0.0, 0.0]] + [[1e3, 1e3, 0.0, 0.0]] * 3)
+    cov = np.stack([np.diag([30.0, 30.0, 1.0, 1.0])] + [1e-2 * np.eye(4)] * 3)
+    belief = Belief(jnp.asarray(mean), jnp.asarray(cov), jnp.asarray([True, False, False, False]))
     inputs = PlanInputs(belief, jnp.asarray(START), fleet_params(sc, jnp.float64))
     # agent 0 at (25, 10): toward (0, -5) ends at (25, 5), the target 5 m below; away ends at 15
-    cands = np.zeros((2, 3, 2))
+    # (the third candidate, hovering, only fills the shape)
+    cands = np.zeros((3, 3, 2))
     cands[0, 0] = (0.0, -5.0)
     cands[1, 0] = (0.0, 5.0)
-    trajs = np.repeat(mean[None, None], N + 1, axis=1).repeat(S, axis=0)  # the target stands
+    trajs = np.repeat(mean[None, None], N + 1, axis=1).repeat(S, axis=0)  # the targets stand
     q = np.asarray(q_values_from_samples(jnp.asarray(trajs), None, inputs, jnp.asarray(cands), sc))
     assert q[0] > q[1], q
 

@@ -203,14 +203,10 @@ def test_tracker_step_jitted_equals_unjitted():
 
     with jax.disable_jit():
         ref = go(scans)  # the lru-cached jit wrapper runs eagerly here
-    f = jax.jit(
-        lambda t, l, s, p: tracker_step(
-            t, l, s, p, CAM, NO_OCC, F, Q, agent_id=1, n_agents=3, cfg=CFG
-        )
-    )
+    f = _step(CFG)  # compiled: the program of the behavioural tests (same shapes), one compile
     table, lab = empty_table(CFG.max_tracks, CFG.window), jnp.int32(0)
     for s, p in zip(scans, sensors, strict=True):
-        table, lab, _ = f(table, lab, s, jnp.asarray(p, jnp.float32))
+        table, lab, _ = f(table, lab, s, jnp.asarray(p, jnp.float32), NO_OCC)
     for a, b in zip(jax.tree.leaves(table), jax.tree.leaves(ref), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
 
