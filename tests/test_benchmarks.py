@@ -41,7 +41,7 @@ def _recorded(script):
 #: Runs each script's ``--help`` as its ``__main__`` (the script's folder first on ``sys.path``,
 #: as ``python benchmarks/<script>.py`` has it) in one process, printing a JSON list of
 #: ``[script, exit code, stdout, stderr]``: one interpreter and one ``import jax`` for all
-#: the scripts, not one each (measured: 10.8 -> 2 s).
+#: the scripts, not one each (measured: 10.8 -> 2.9 s).
 _START = """
 import contextlib, io, json, runpy, sys
 folder, scripts = sys.argv[1], sys.argv[2:]

@@ -34,6 +34,11 @@ def _env(cache: Path, **extra: str) -> dict[str, str]:
     return env
 
 
+# The runs of this module use the session's ``shared_cache`` (tests/conftest.py), shared by its
+# subprocesses and workers and the session's other modules. They use one scenario and policy
+# (the seed is a number, not a shape), so most runs load, not compile.
+
+
 def _wait_for_trials(proc: subprocess.Popen, tdir: Path, n: int) -> None:
     """Wait until a running ``jaxmtt run`` subprocess has written ``n`` trial files."""
     deadline = time.monotonic() + 240
@@ -42,14 +47,6 @@ def _wait_for_trials(proc: subprocess.Popen, tdir: Path, n: int) -> None:
             break
         time.sleep(0.01)
     assert proc.poll() is None, "the run ended before it could be stopped"
-
-
-@pytest.fixture(scope="module")
-def cache_dir(shared_cache):
-    # Shared by the module's subprocesses and workers (and the session's other modules). The
-    # tests use one scenario and policy (the seed is a number, not a shape), so most runs load,
-    # not compile.
-    return shared_cache
 
 
 #: Runs ``jaxmtt`` once per argument (a JSON list of its arguments) in one process and prints
@@ -69,10 +66,10 @@ print(json.dumps(rows))
 
 
 @pytest.mark.jitted
-def test_every_backend_gives_identical_trial_files(tmp_path, cache_dir, monkeypatch):
+def test_every_backend_gives_identical_trial_files(tmp_path, shared_cache, monkeypatch):
     """Plain, 2 shards merged, vmapped batch, 2 worker processes, local Ray and a batch sharded
     over 2 (forced host) devices all write byte-identical trial files for the same seed."""
-    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(cache_dir))
+    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(shared_cache))
     args = [*RUN, "--trials", "4", "--seed", "3"]
     assert main([*args, "--workers", "1", "--out", str(tmp_path / "plain")]) == 0
     ref = _trial_bytes(tmp_path / "plain")
@@ -101,7 +98,7 @@ def test_every_backend_gives_identical_trial_files(tmp_path, cache_dir, monkeypa
     # a vmapped batch sharded over two local devices (forced host platform); 3 trials in
     # batches of 2, so the last batch is padded and the padding discarded. One process (the
     # device count is fixed when JAX starts) first refuses a batch that is not a multiple of 2
-    env = _env(cache_dir, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    env = _env(shared_cache, XLA_FLAGS="--xla_force_host_platform_device_count=2")
     cmd = [*RUN, "--seed", "3", "--workers", "1", "--trials", "3"]
     runs = [
         json.dumps([*cmd, "--batch", "3", "--out", str(tmp_path / "dev2b")]),
@@ -158,7 +155,7 @@ run("ray", "--backend", "ray", "--workers", "2")
 
 
 @pytest.mark.jitted
-def test_planners_give_identical_trial_files_on_every_route(tmp_path, cache_dir):
+def test_planners_give_identical_trial_files_on_every_route(tmp_path, shared_cache):
     """The planners (whose DE argmax a last-bit difference would change, docs/comms.md) write
     the same bytes in-process, in 2 worker processes, in vmapped batches of 2 (the last one
     padded), as 2 shards merged, on local Ray and after a resume that recomputes a lost trial.
@@ -168,7 +165,7 @@ def test_planners_give_identical_trial_files_on_every_route(tmp_path, cache_dir)
     The runs use XLA's default optimisation level (the one ``jaxmtt run`` uses), not the suite's
     level 0: at level 0 the batched program rounds one control of these 12 files 1 ulp apart
     (docs/experiments.md, "Bit-identical routes")."""
-    env = _env(cache_dir, XLA_FLAGS="--xla_backend_optimization_level=2")
+    env = _env(shared_cache, XLA_FLAGS="--xla_backend_optimization_level=2")
     env["XLA_FLAGS"] = env["XLA_FLAGS"].replace("--xla_backend_optimization_level=0", "").strip()
     proc = subprocess.run(
         [sys.executable, "-c", _ROUTES, str(tmp_path), PLANNERS],
@@ -200,11 +197,11 @@ def test_planners_give_identical_trial_files_on_every_route(tmp_path, cache_dir)
 
 
 @pytest.mark.jitted
-def test_sigkill_midway_then_rerun_equals_uninterrupted_run(tmp_path, cache_dir, monkeypatch):
+def test_sigkill_midway_then_rerun_equals_uninterrupted_run(tmp_path, shared_cache, monkeypatch):
     n = 60
     args = [*RUN, "--trials", str(n), "--seed", "3", "--workers", "1"]
     out = tmp_path / "killed"
-    env = _env(cache_dir)
+    env = _env(shared_cache)
     cmd = [sys.executable, "-m", "jaxmtt", *args, "--out", str(out)]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     tdir = out / "trials" / "base"
@@ -220,7 +217,7 @@ def test_sigkill_midway_then_rerun_equals_uninterrupted_run(tmp_path, cache_dir,
     last = f"{len(done):05d}.npz"
     (tdir / last).write_bytes(b"PK\x03\x04 truncated")
 
-    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(cache_dir))
+    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(shared_cache))
     assert main([*args, "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["policies"]["base"]["resumed_trials"] == len(done)
@@ -232,9 +229,9 @@ def test_sigkill_midway_then_rerun_equals_uninterrupted_run(tmp_path, cache_dir,
 
 @pytest.mark.jitted
 def test_merge_refuses_mixed_configurations_and_report_writes_table(
-    tmp_path, cache_dir, capsys, monkeypatch
+    tmp_path, shared_cache, capsys, monkeypatch
 ):
-    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(cache_dir))
+    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(shared_cache))
     a, b = str(tmp_path / "a"), str(tmp_path / "b")
     assert main([*RUN, "--trials", "2", "--seed", "3", "--workers", "1", "--out", a]) == 0
     assert main([*RUN, "--trials", "1", "--seed", "9", "--workers", "1", "--out", b]) == 0
@@ -333,7 +330,7 @@ def test_every_command_and_option_is_documented(capsys):
 
 @pytest.mark.jitted
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # preexec_fn forks; the child execs
-def test_ctrl_c_stops_workers_at_once_and_rerun_resumes(tmp_path, cache_dir, monkeypatch):
+def test_ctrl_c_stops_workers_at_once_and_rerun_resumes(tmp_path, shared_cache, monkeypatch):
     out = tmp_path / "int"
     n = 40  # 4-epoch trials of the base policy take ~0.05 s: about 1 s in 2 workers, while
     # the Ctrl-C comes within 10 ms of the second file (the rerun computes the rest: ~n trials)
@@ -341,7 +338,7 @@ def test_ctrl_c_stops_workers_at_once_and_rerun_resumes(tmp_path, cache_dir, mon
     args += ["--workers", "2", "--out", str(out)]
     proc = subprocess.Popen(
         [sys.executable, "-m", "jaxmtt", *args],
-        env=_env(cache_dir),
+        env=_env(shared_cache),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -358,7 +355,7 @@ def test_ctrl_c_stops_workers_at_once_and_rerun_resumes(tmp_path, cache_dir, mon
     assert "rerun the same command to resume" in err and "Traceback" not in err
     n_done = len(list(tdir.glob("*.npz")))
     assert 2 <= n_done < n
-    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(cache_dir))
+    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(shared_cache))
     assert main(args) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["policies"]["base"]["resumed_trials"] >= n_done
@@ -367,14 +364,14 @@ def test_ctrl_c_stops_workers_at_once_and_rerun_resumes(tmp_path, cache_dir, mon
 
 @pytest.mark.jitted
 def test_merge_checks_everything_before_writing_and_force_clears(
-    tmp_path, cache_dir, monkeypatch, capsys
+    tmp_path, shared_cache, monkeypatch, capsys
 ):
     import numpy as np
 
     from jaxmtt.experiments.manifest import Manifest
     from jaxmtt.experiments.storage import save_npz
 
-    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(cache_dir))
+    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(shared_cache))
     x, y = tmp_path / "x", tmp_path / "y"
     assert main([*RUN, "--trials", "2", "--seed", "3", "--workers", "1", "--out", str(x)]) == 0
     assert main([*RUN, "--trials", "2", "--seed", "3", "--workers", "1", "--out", str(y)]) == 0
@@ -425,12 +422,12 @@ def test_merge_checks_everything_before_writing_and_force_clears(
 
 @pytest.mark.jitted
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_workers_exit_when_the_parent_is_killed(tmp_path, cache_dir):
+def test_workers_exit_when_the_parent_is_killed(tmp_path, shared_cache):
     out = tmp_path / "orphans"
     args = [*RUN, "--trials", "150", "--seed", "3", "--workers", "2", "--out", str(out)]
     proc = subprocess.Popen(
         [sys.executable, "-m", "jaxmtt", *args],
-        env=_env(cache_dir),
+        env=_env(shared_cache),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -469,7 +466,7 @@ def _state(pid: int) -> str:
 
 @pytest.mark.jitted
 def test_sweep_points_run_one_program_and_equal_single_runs(
-    tmp_path, cache_dir, monkeypatch, capsys
+    tmp_path, shared_cache, monkeypatch, capsys
 ):
     """A numbers-only sweep compiles the trial program once (compile counter, in-process) and
     writes per point the trial files of a plain run of that point, byte for byte; a plain run
@@ -479,7 +476,7 @@ def test_sweep_points_run_one_program_and_equal_single_runs(
     from jaxmtt.config.toml_io import load_scenario, scenario_to_toml
     from jaxmtt.experiments import executor
 
-    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(cache_dir))
+    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(shared_cache))
     args = [*RUN, "--trials", "2", "--seed", "5", "--workers", "1"]
     before = len(executor.COMPILES)
     out = tmp_path / "sweep"

@@ -44,10 +44,10 @@ def _trials(root: Path) -> dict[str, bytes]:
 
 @pytest.fixture(scope="module")
 def template(tmp_path_factory, shared_cache):
-    cache = shared_cache  # test_experiments runs this program too (RUN: same shape)
     out = tmp_path_factory.mktemp("integrity") / "template"
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("JAXMTT_CACHE_DIR", str(cache))
+        # test_experiments runs this program too (RUN: same shape)
+        mp.setenv("JAXMTT_CACHE_DIR", str(shared_cache))
         assert main([*RUN, "--trials", "3", "--out", str(out)]) == 0
     return out
 

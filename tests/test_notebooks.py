@@ -26,16 +26,12 @@ def _outputs(cells) -> list:
     return [o for c in cells if c.cell_type == "code" for o in c.get("outputs", [])]
 
 
-@pytest.fixture(scope="module")
-def nb_cache(shared_cache):
-    return shared_cache  # the notebooks compile the same functions (and test_experiments's)
-
-
 @pytest.fixture
-def small(monkeypatch, tmp_path, nb_cache):
+def small(monkeypatch, tmp_path, shared_cache):
     (tmp_path / "tmp").mkdir()
     monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))  # the kernel's temporary directory
-    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(nb_cache))
+    # the notebooks compile the same functions (and test_experiments's programs)
+    monkeypatch.setenv("JAXMTT_CACHE_DIR", str(shared_cache))
     monkeypatch.setenv("JAXMTT_NB_EPOCHS", "4")
     monkeypatch.setenv("JAXMTT_NB_POLICIES", "base,greedy")  # two policies: a comparison
     monkeypatch.setenv("JAXMTT_NB_TRIALS", "2")
