@@ -14,16 +14,29 @@ last bits of float32 results may differ from a default build, which is why no te
 numbers with files written outside the suite. ``jaxmtt run`` and ``benchmarks/`` use XLA's
 defaults. To run the suite at the default level: ``XLA_FLAGS=--xla_backend_optimization_level=2
 python -m pytest`` (an ``XLA_FLAGS`` that sets the level is left alone).
+
+The suite also compiles every program with XLA CPU's elemental emitters
+(``--xla_cpu_use_fusion_emitters=false``), the option that ``jaxmtt run`` already gives its trial
+programs (``jaxmtt.sim.closed_loop.CPU_COMPILER_OPTIONS``), now for the tests' own jits and the
+per-primitive programs of the unjitted tests too. Measured on the 2-core CPU, alternated in one
+sitting: ``tests/test_policies.py`` and ``tests/test_qvalue.py`` 109 -> 70 s, ``test_jpda``,
+``test_imagined`` and ``test_search`` 112 -> 69 s. ``XLA_FLAGS`` that name the option keep theirs.
 """
 
 from __future__ import annotations
 
 import os
 
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = " ".join(
-        f for f in (os.environ.get("XLA_FLAGS"), "--xla_backend_optimization_level=0") if f
-    )
+#: The suite's XLA flags, each added unless ``XLA_FLAGS`` already sets it.
+_SUITE_FLAGS = {
+    "xla_backend_optimization_level": "0",
+    "xla_cpu_use_fusion_emitters": "false",
+}
+for _flag, _value in _SUITE_FLAGS.items():
+    if _flag not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = " ".join(
+            f for f in (os.environ.get("XLA_FLAGS"), f"--{_flag}={_value}") if f
+        )
 
 import jax  # noqa: E402 - after XLA_FLAGS
 import pytest  # noqa: E402
