@@ -162,11 +162,13 @@ def test_planners_give_identical_trial_files_on_every_route(tmp_path, shared_cac
     Would catch: a route that compiles a planner differently (batching, a worker's flags), a
     merge or resume that rewrites a planner's file, draws that depend on the route.
 
-    The runs use XLA's default optimisation level (the one ``jaxmtt run`` uses), not the suite's
-    level 0: at level 0 the batched program rounds one control of these 12 files 1 ulp apart
-    (docs/experiments.md, "Bit-identical routes")."""
+    The runs use the XLA flags of ``jaxmtt run`` (the default optimisation level, not the suite's
+    level 0 and elemental emitters of tests/conftest.py): at level 0 the batched program rounds
+    one control of these 12 files 1 ulp apart (docs/experiments.md, "Bit-identical routes")."""
     env = _env(shared_cache, XLA_FLAGS="--xla_backend_optimization_level=2")
-    env["XLA_FLAGS"] = env["XLA_FLAGS"].replace("--xla_backend_optimization_level=0", "").strip()
+    for flag in ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false"):
+        env["XLA_FLAGS"] = env["XLA_FLAGS"].replace(flag, "")
+    env["XLA_FLAGS"] = " ".join(env["XLA_FLAGS"].split())
     proc = subprocess.run(
         [sys.executable, "-c", _ROUTES, str(tmp_path), PLANNERS],
         env=env,
