@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import os
 
+#: ``XLA_FLAGS`` as the suite found it, before its own flags: what ``jaxmtt run`` gets here.
+_RUN_XLA_FLAGS = os.environ.get("XLA_FLAGS", "")
 #: The suite's XLA flags, each added unless ``XLA_FLAGS`` already sets it.
 _SUITE_FLAGS = {
     "xla_backend_optimization_level": "0",
@@ -40,6 +42,13 @@ for _flag, _value in _SUITE_FLAGS.items():
 
 import jax  # noqa: E402 - after XLA_FLAGS
 import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def run_xla_flags() -> str:
+    """``XLA_FLAGS`` without the suite's own (``_SUITE_FLAGS``): those of ``jaxmtt run`` started
+    from the shell that started the suite, for a subprocess that must compile as users do."""
+    return _RUN_XLA_FLAGS
 
 
 @pytest.fixture(scope="session")

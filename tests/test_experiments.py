@@ -155,7 +155,7 @@ run("ray", "--backend", "ray", "--workers", "2")
 
 
 @pytest.mark.jitted
-def test_planners_give_identical_trial_files_on_every_route(tmp_path, shared_cache):
+def test_planners_give_identical_trial_files_on_every_route(tmp_path, shared_cache, run_xla_flags):
     """The planners (whose DE argmax a last-bit difference would change, docs/comms.md) write
     the same bytes in-process, in 2 worker processes, in vmapped batches of 2 (the last one
     padded), as 2 shards merged, on local Ray and after a resume that recomputes a lost trial.
@@ -165,10 +165,10 @@ def test_planners_give_identical_trial_files_on_every_route(tmp_path, shared_cac
     The runs use the XLA flags of ``jaxmtt run`` (the default optimisation level, not the suite's
     level 0 and elemental emitters of tests/conftest.py): at level 0 the batched program rounds
     one control of these 12 files 1 ulp apart (docs/experiments.md, "Bit-identical routes")."""
-    env = _env(shared_cache, XLA_FLAGS="--xla_backend_optimization_level=2")
-    for flag in ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false"):
-        env["XLA_FLAGS"] = env["XLA_FLAGS"].replace(flag, "")
-    env["XLA_FLAGS"] = " ".join(env["XLA_FLAGS"].split())
+    env = _env(shared_cache)
+    env["XLA_FLAGS"] = " ".join(
+        f for f in (run_xla_flags, "--xla_backend_optimization_level=2") if f
+    )
     proc = subprocess.run(
         [sys.executable, "-c", _ROUTES, str(tmp_path), PLANNERS],
         env=env,

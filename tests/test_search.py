@@ -320,9 +320,6 @@ def test_soft_q_of_the_map_search_tends_to_the_hard_q_and_has_its_gradient(x64, 
     inputs, _ = _inputs(sc, _rng_map(6))
     trajs = jnp.asarray(_trajs(sc))
 
-    def q(u, soft=None):
-        return q_values_from_samples(trajs, None, inputs, u, sc, soft=soft)
-
     def hard(u):  # test_search_term_matches_numpy's compiled program (same scenario, shapes)
         return _Q(trajs, None, inputs, u, scenario=sc, impl="fused")
 
@@ -333,7 +330,7 @@ def test_soft_q_of_the_map_search_tends_to_the_hard_q_and_has_its_gradient(x64, 
     @jax.jit
     def soft_value_and_grad(u, edge, choice):
         def total(x):
-            values = q(x, Soft(edge, choice))
+            values = q_values_from_samples(trajs, None, inputs, x, sc, soft=Soft(edge, choice))
             return jnp.sum(values), values
 
         (_, values), g = jax.value_and_grad(total, has_aux=True)(u)
